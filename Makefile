@@ -1,0 +1,33 @@
+# exo_mj: two-command quickstart (make demo, make test). Everything installs into .venv.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
+
+.PHONY: demo test venv bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[test]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	mkdir -p renders
+	$(BIN)/exo-mj run scenarios/standup.toml --out runs/demo-standup --force
+	cp runs/demo-standup/video.mp4 renders/standup.mp4
+	@echo "video: renders/standup.mp4"
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_hydraulics.py
+	$(BIN)/python benchmarks/bench_coupled.py --json
+
+clean:
+	rm -rf $(VENV) runs
