@@ -1,0 +1,36 @@
+"""User-facing errors: one line, naming the file, the key and what is allowed."""
+
+
+class InputError(Exception):
+    """Bad user input (file, key or value). The CLI prints it as one line and exits with code 2.
+
+    Args:
+        source: the file (or "command line") the value came from.
+        key: dotted key of the offending value, e.g. "cylinder.knee.bore".
+        message: what is wrong and the allowed range.
+    """
+
+    def __init__(self, source, key, message):
+        self.source = str(source)
+        self.key = str(key)
+        self.message = str(message)
+        super().__init__(self.oneline())
+
+    def oneline(self):
+        return f"{self.source}: {self.key}: {self.message}"
+
+
+class SimulationDiverged(RuntimeError):
+    """A state became non-finite or left its physical bounds.
+
+    Attributes: time_s, state (name), drive (cylinder name or None), value.
+    """
+
+    def __init__(self, time_s, state, value, drive=None, reason=""):
+        self.time_s = float(time_s)
+        self.state = state
+        self.drive = drive
+        self.value = float(value)
+        self.reason = reason
+        where = f" of {drive}" if drive else ""
+        super().__init__(f"simulation diverged at t = {self.time_s:.6f} s: state {state}{where} = {self.value:.6g} ({reason})")

@@ -1,0 +1,339 @@
+"""The hydraulic network's right-hand side, compiled with numba: pump + regulator + N servo valves + N cylinders.
+
+Equations in the paper's numbering (Borovin, Kostyuk, Seet 2004):
+    (2.1)-(2.2) coil circuit with back-EMF  U = R i + L di/dt + C_l dphi/dt,  C_l = L (l_g/delta)^2 i
+    (2.3) armature/flapper  J phi'' + k phi' + c phi + l P_gd + l_oc P_oc = K_t i
+    (2.4) pilot flows through fixed throttles and nozzle curtains f1(h) = h0 - h, f2(h) = h0 + h, with the
+          compressibility of the spool-end chambers
+    (2.5) spool  m x'' + k x' + c x + R_gd3 + R_tr3 = F_3 (p_y1 - p_y2) - P_oc
+    main stage: four metering edges (P->A, A->T, P->B, B->T), each open by the underlap at null
+    (2.6) cylinder chamber pressures with dead volumes and the rod-side area F_um
+    (3.1) rod  z'' = a_bias + sum_j A_ij (F_j - P_eo,j + F_stop,j)   (A = diag(1/m) in prescribed-load mode,
+          A = J M^-1 J^T from MuJoCo in the coupled mode: the rods are local states inside the sub-steps)
+    (4.1)-(4.6) pump flow from the swashplate angle, supply-line continuity, regulator spool, control piston with
+          the two-edge control-chamber pressure, plus a relief valve and pump leakage.
+
+State layout (one flat float64 vector, see :mod:`exo_mj.hydraulics.layout`): 6 pump states, then 11 per drive.
+All quantities SI; pressures are gauge (tank = 0 unless set otherwise).
+
+The RHS also fills per-drive and global output arrays (forces, flows and the power terms of the energy ledger).
+Power identities hold exactly at every evaluation: sum of the port powers p*Q at each node equals its compression
+power p (V/beta) dp/dt plus the work on its moving walls, so the ledger closes to round-off when the integrator
+accumulates these terms with its own quadrature weights.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+# --- state layout -------------------------------------------------------------------------------------------
+PS, XR, VR, Y, VY, PUY = 0, 1, 2, 3, 4, 5
+NPUMP = 6
+I_, PHI, OMG, PY1, PY2, XS, VS, PA, PB, Z, V = range(11)
+NDRV = 11
+
+# --- global parameters G[...] ---------------------------------------------------------------------------------
+(G_RHO, G_BETA, G_PT, G_PCAV, G_DPLAM,
+ G_QGEO, G_PLEAK, G_RSW, G_YMAX, G_GMAX,
+ G_MR, G_BR, G_FR, G_CR, G_KR, G_LAPR, G_EPSR, G_XRSTOP, G_KBLEED,
+ G_AUY, G_MUY, G_BUY, G_CUY, G_P0UY, G_PPO, G_VUY, G_KSTOPY,
+ G_PRELIEF, G_KRELIEF, G_VLINE, G_BETALINE, G_KSTOPR,
+ G_FIDELITY, G_COILMODE, NG) = range(35)
+
+# --- per-drive parameters D[i, ...] ---------------------------------------------------------------------------
+(D_R, D_L, D_CL, D_TAUC, D_KT, D_CARM, D_JA, D_BA, D_LF, D_LOC, D_KW, D_ANHD, D_KFSTOP,
+ D_KAP, D_KC, D_H0, D_EPSH, D_VC, D_AS, D_MS, D_BS, D_CS, D_FCS, D_XSTOP, D_KSSTOP,
+ D_KV, D_U0, D_EPSX, D_KFF, D_TAUV, D_PREF, D_XRATED, D_IN,
+ D_AA, D_AB, D_V0A, D_V0B, D_STROKE, D_BV, D_FC, D_VF, D_CLEAK, D_KSTOP, D_BSTOP,
+ D_KP, D_KVFF, D_ISAT, ND) = range(48)
+
+# --- global inputs S[...] (may change between body steps) -----------------------------------------------------
+S_PSET, S_T0, NS = 0, 1, 2
+
+# --- per-drive inputs U[i, ...] -------------------------------------------------------------------------------
+# reference z_ref(t) = c0 + c1 (t - t0) + a sin(w t + ph); load P_eo(t) = l0 + l1 (t - t0) + la sin(lw t + lph)
+(U_C0, U_C1, U_A, U_W, U_PH, U_L0, U_L1, U_LA, U_LW, U_LPH, U_ABIAS, U_IBIAS, U_KPON, NU) = range(14)
+
+# --- per-drive outputs O[i, ...] ------------------------------------------------------------------------------
+(O_FNET, O_FP, O_FFRIC, O_FROD, O_QA, O_QB, O_QSUP, O_QPILOT, O_ID, O_ZREF, O_VREF,
+ O_PUSE, O_PUSEPOS, O_PPA, O_PAT, O_PPB, O_PBT, O_PPILOT, O_PLEAK, O_PCOMP, O_PFRIC, NO) = range(22)
+# --- global outputs OG[...] -----------------------------------------------------------------------------------
+(OG_QPUMP, OG_QGEO, OG_GAMMA, OG_QREG, OG_QRELIEF,
+ OG_PPUMP, OG_PCOMPSUP, OG_PRELIEF, OG_PREG, OG_PCOMPREG, NOG) = range(11)
+# Outputs that are powers (W); the integrators accumulate them with their own quadrature weights.
+DRIVE_POWER_FIRST, DRIVE_POWER_END = O_PUSE, NO  # columns [first, end)
+GLOBAL_POWER_FIRST, GLOBAL_POWER_END = OG_PPUMP, NOG
+
+
+@njit(cache=True, inline="always")
+def ssqrt(dp, dp_lam):
+    """Signed square root, regularised: dp / (dp^2 + dp_lam^2)^(1/4). ~sign(dp) sqrt|dp| for |dp| >> dp_lam,
+    linear (laminar) near zero. Units: sqrt(Pa)."""
+    return dp / math.sqrt(math.sqrt(dp * dp + dp_lam * dp_lam))
+
+
+@njit(cache=True, inline="always")
+def spos(x, eps):
+    """Smooth positive part 0.5 (x + sqrt(x^2 + eps^2))."""
+    return 0.5 * (x + math.sqrt(x * x + eps * eps))
+
+
+@njit(cache=True, inline="always")
+def sabs(x, eps):
+    return math.sqrt(x * x + eps * eps)
+
+
+@njit(cache=True, inline="always")
+def floor_rate(p, dpdt, p_floor):
+    """Cavitation floor: a pressure at or below the floor may not fall further."""
+    if p <= p_floor and dpdt < 0.0:
+        return 0.0
+    return dpdt
+
+
+@njit(cache=True)
+def rhs(t, y, G, S, D, U, A, dydt, O, OG):
+    """dy/dt of the whole network.
+
+    Args:
+        t: time (s). y: state (6 + 11 n,). G: global parameters (NG,). S: global inputs (NS,).
+        D: drive parameters (n, ND). U: drive inputs (n, NU). A: rod mobility matrix (n, n) in 1/kg.
+        dydt: output derivative (6 + 11 n,). O: drive outputs (n, NO). OG: global outputs (NOG,).
+    """
+    n = D.shape[0]
+    beta = G[G_BETA]
+    pt = G[G_PT]
+    pcav = G[G_PCAV]
+    dpl = G[G_DPLAM]
+    reduced = G[G_FIDELITY] > 0.5
+    voltage = G[G_COILMODE] > 0.5
+    ps = y[PS]
+    t0 = S[S_T0]
+
+    q_drives = 0.0
+    # ---------------------------------------------------------------- drives: valve + cylinder force
+    for i in range(n):
+        b = NPUMP + NDRV * i
+        d = D[i]
+        u = U[i]
+        cur = y[b + I_]
+        phi = y[b + PHI]
+        om = y[b + OMG]
+        py1 = y[b + PY1]
+        py2 = y[b + PY2]
+        xs = y[b + XS]
+        vs = y[b + VS]
+        pa = y[b + PA]
+        pb = y[b + PB]
+        z = y[b + Z]
+        v = y[b + V]
+
+        # servo amplifier (Fig. 10): reference minus measured rod position -> demanded current
+        zref = u[U_C0] + u[U_C1] * (t - t0) + u[U_A] * math.sin(u[U_W] * t + u[U_PH])
+        vref = u[U_C1] + u[U_A] * u[U_W] * math.cos(u[U_W] * t + u[U_PH])
+        i_d = u[U_IBIAS] + u[U_KPON] * (d[D_KP] * (zref - z) + d[D_KVFF] * vref)
+        isat = d[D_ISAT]
+        if i_d > isat:
+            i_d = isat
+        elif i_d < -isat:
+            i_d = -isat
+
+        # (2.1)-(2.2) coil
+        if voltage:
+            u_coil = d[D_R] * i_d
+            back_emf = d[D_CL] * cur * om  # C_l dphi/dt with C_l = L (l_g/delta)^2 I_y
+            dydt[b + I_] = (u_coil - d[D_R] * cur - back_emf) / d[D_L]
+        else:
+            dydt[b + I_] = (i_d - cur) / d[D_TAUC]
+
+        # main stage metering edges (openings smoothed, underlap u0 at null)
+        u0 = d[D_U0]
+        ex = d[D_EPSX]
+        o_pa = spos(u0 + xs, ex)
+        o_bt = o_pa
+        o_pb = spos(u0 - xs, ex)
+        o_at = o_pb
+        kv = d[D_KV]
+        dp_pa = ps - pa
+        dp_at = pa - pt
+        dp_pb = ps - pb
+        dp_bt = pb - pt
+        q_pa = kv * o_pa * ssqrt(dp_pa, dpl)
+        q_at = kv * o_at * ssqrt(dp_at, dpl)
+        q_pb = kv * o_pb * ssqrt(dp_pb, dpl)
+        q_bt = kv * o_bt * ssqrt(dp_bt, dpl)
+
+        if reduced:
+            # reduced fidelity: first-order spool fitted to the full valve's step, quasi-static pilot
+            tau = d[D_TAUV] * math.sqrt(d[D_PREF] / max(ps, 1.0e5))
+            x_t = d[D_XRATED] * cur / d[D_IN]
+            if x_t > d[D_XSTOP]:
+                x_t = d[D_XSTOP]
+            elif x_t < -d[D_XSTOP]:
+                x_t = -d[D_XSTOP]
+            dydt[b + XS] = (x_t - xs) / tau
+            dydt[b + VS] = 0.0
+            dydt[b + PHI] = 0.0
+            dydt[b + OMG] = 0.0
+            dydt[b + PY1] = 0.0
+            dydt[b + PY2] = 0.0
+            q_pilot = 1.4142135623730951 * d[D_KAP] * ssqrt(ps - pt, dpl)
+            p_pilot = (ps - pt) * q_pilot
+            p_comp_pilot = 0.0
+        else:
+            # (2.3) armature and flapper
+            h = d[D_LF] * phi
+            z_ct = d[D_LOC] * phi + xs
+            p_oc = d[D_KW] * z_ct  # feedback-rod force (N)
+            p_gd = d[D_ANHD] * (py1 - py2)  # nozzle jet force (N)
+            m_stop = 0.0
+            h0 = d[D_H0]
+            if h > h0:
+                m_stop = d[D_KFSTOP] * (h - h0) / d[D_LF]
+            elif h < -h0:
+                m_stop = d[D_KFSTOP] * (h + h0) / d[D_LF]
+            torque = (d[D_KT] * cur - d[D_CARM] * phi - d[D_BA] * om - d[D_LF] * p_gd - d[D_LOC] * p_oc - m_stop)
+            dydt[b + PHI] = om
+            dydt[b + OMG] = torque / d[D_JA]
+            # (2.4) pilot stage
+            q01 = d[D_KAP] * ssqrt(ps - py1, dpl)
+            q02 = d[D_KAP] * ssqrt(ps - py2, dpl)
+            f1 = spos(h0 - h, d[D_EPSH])
+            f2 = spos(h0 + h, d[D_EPSH])
+            qn1 = d[D_KC] * f1 * ssqrt(py1 - pt, dpl)
+            qn2 = d[D_KC] * f2 * ssqrt(py2 - pt, dpl)
+            a_s = d[D_AS]
+            v1 = d[D_VC] + a_s * xs
+            v2 = d[D_VC] - a_s * xs
+            dp1 = floor_rate(py1, beta / v1 * (q01 - qn1 - a_s * vs), pcav)
+            dp2 = floor_rate(py2, beta / v2 * (q02 - qn2 + a_s * vs), pcav)
+            dydt[b + PY1] = dp1
+            dydt[b + PY2] = dp2
+            # (2.5) spool: pilot pressure, feedback rod, damping, spring, flow force, friction, stops
+            f_flow = d[D_KFF] * (o_pa * sabs(dp_pa, dpl) + o_bt * sabs(dp_bt, dpl)
+                                 - o_pb * sabs(dp_pb, dpl) - o_at * sabs(dp_at, dpl))
+            f_stop = 0.0
+            if xs > d[D_XSTOP]:
+                f_stop = d[D_KSSTOP] * (xs - d[D_XSTOP])
+            elif xs < -d[D_XSTOP]:
+                f_stop = d[D_KSSTOP] * (xs + d[D_XSTOP])
+            f_fric = d[D_FCS] * math.tanh(vs / 1.0e-3)
+            f_sp = (a_s * (py1 - py2) - p_oc - d[D_BS] * vs - d[D_CS] * xs - f_flow - f_fric - f_stop)
+            dydt[b + XS] = vs
+            dydt[b + VS] = f_sp / d[D_MS]
+            q_pilot = q01 + q02
+            # pilot losses: throttles, nozzles (to tank, full pressure) and the work on the spool ends
+            p_pilot = ((ps - py1) * q01 + (ps - py2) * q02 + py1 * qn1 + py2 * qn2
+                       + (py1 - py2) * a_s * vs)
+            p_comp_pilot = py1 * v1 / beta * dp1 + py2 * v2 / beta * dp2
+
+        # (2.6) cylinder chambers
+        stroke = d[D_STROKE]
+        zc = min(max(z, 0.0), stroke)
+        va = d[D_V0A] + d[D_AA] * zc
+        vb = d[D_V0B] + d[D_AB] * (stroke - zc)
+        q_leak = d[D_CLEAK] * (pa - pb)
+        dpa = floor_rate(pa, beta / va * (q_pa - q_at - q_leak - d[D_AA] * v), pcav)
+        dpb = floor_rate(pb, beta / vb * (q_pb - q_bt + q_leak + d[D_AB] * v), pcav)
+        dydt[b + PA] = dpa
+        dydt[b + PB] = dpb
+
+        # (3.1) forces on the rod: pressure force, viscous + smoothed Coulomb friction, end stops, external load
+        f_p = pa * d[D_AA] - pb * d[D_AB]
+        f_fr = d[D_BV] * v + d[D_FC] * math.tanh(v / d[D_VF])
+        f_es = 0.0
+        if z > stroke:
+            f_es = -d[D_KSTOP] * (z - stroke) - d[D_BSTOP] * v
+        elif z < 0.0:
+            f_es = -d[D_KSTOP] * z - d[D_BSTOP] * v
+        load = u[U_L0] + u[U_L1] * (t - t0) + u[U_LA] * math.sin(u[U_LW] * t + u[U_LPH])
+        q_sup = q_pa + q_pb + q_pilot
+        q_drives += q_sup
+        p_use = f_p * v
+        o = O[i]
+        o[O_FNET] = f_p - f_fr  # what the cylinder applies to the body (N, + extends)
+        o[O_FP] = f_p
+        o[O_FFRIC] = f_fr
+        o[O_FROD] = f_p - f_fr - load + f_es  # net force entering the rod equation
+        o[O_QA] = q_pa - q_at
+        o[O_QB] = q_pb - q_bt
+        o[O_QSUP] = q_sup
+        o[O_QPILOT] = q_pilot
+        o[O_ID] = i_d
+        o[O_ZREF] = zref
+        o[O_VREF] = vref
+        # ledger (W)
+        o[O_PUSE] = p_use
+        o[O_PUSEPOS] = p_use if p_use > 0.0 else 0.0
+        o[O_PPA] = dp_pa * q_pa
+        o[O_PAT] = pa * q_at
+        o[O_PPB] = dp_pb * q_pb
+        o[O_PBT] = pb * q_bt
+        o[O_PPILOT] = p_pilot
+        o[O_PLEAK] = (pa - pb) * q_leak
+        o[O_PCOMP] = p_comp_pilot + pa * va / beta * dpa + pb * vb / beta * dpb
+        o[O_PFRIC] = f_fr * v
+        dydt[b + Z] = v
+
+    # (3.1) rod accelerations: z_i'' = a_bias,i + sum_j A_ij F_rod,j
+    for i in range(n):
+        acc = U[i, U_ABIAS]
+        for j in range(n):
+            acc += A[i, j] * O[j, O_FROD]
+        dydt[NPUMP + NDRV * i + V] = acc
+
+    # ---------------------------------------------------------------- pump and regulator, (4.1)-(4.6)
+    xr = y[XR]
+    vr = y[VR]
+    yy = y[Y]
+    vy = y[VY]
+    puy = y[PUY]
+    # (4.2) swashplate angle from the control-piston position, (4.1) pump flow
+    yc = min(max(yy, 0.0), G[G_YMAX])
+    gamma = math.atan((G[G_YMAX] - yc) / G[G_RSW])
+    q_geo = G[G_QGEO] * gamma / G[G_GMAX]
+    q_pump = q_geo - G[G_PLEAK] * ps
+    # (4.5) regulator spool: measuring piston against the set spring (preload P_n = p_set F_3.ogd)
+    f_stop_r = 0.0
+    if xr > G[G_XRSTOP]:
+        f_stop_r = G[G_KSTOPR] * (xr - G[G_XRSTOP])
+    elif xr < -G[G_XRSTOP]:
+        f_stop_r = G[G_KSTOPR] * (xr + G[G_XRSTOP])
+    f_r = (ps - pt) * G[G_FR] - S[S_PSET] * G[G_FR] - G[G_CR] * xr - G[G_BR] * vr - f_stop_r
+    # control chamber: the two branches of the paper are the two metering edges of the regulator spool
+    # (x_r > 0: supply -> chamber, de-stroke; x_r < 0: chamber -> tank, on-stroke), plus a bleed to tank
+    q_in = G[G_KR] * spos(xr - G[G_LAPR], G[G_EPSR]) * ssqrt(ps - puy, dpl)
+    q_out = G[G_KR] * spos(-xr - G[G_LAPR], G[G_EPSR]) * ssqrt(puy - pt, dpl)
+    q_bleed = G[G_KBLEED] * ssqrt(puy - pt, dpl)
+    vuy = G[G_VUY] + G[G_AUY] * yc
+    dpuy = floor_rate(puy, beta / vuy * (q_in - q_out - q_bleed - G[G_AUY] * vy), pcav)
+    # (4.6) control piston and swashplate
+    f_stop_y = 0.0
+    if yy > G[G_YMAX]:
+        f_stop_y = G[G_KSTOPY] * (yy - G[G_YMAX])
+    elif yy < 0.0:
+        f_stop_y = G[G_KSTOPY] * yy
+    f_y = (puy - pt) * G[G_AUY] - G[G_BUY] * vy - G[G_CUY] * yy - G[G_P0UY] - G[G_PPO] - f_stop_y
+    # relief valve
+    q_rv = G[G_KRELIEF] * spos(ps - G[G_PRELIEF], 1.0e4)
+    # (4.3)-(4.4) supply-line continuity
+    dps = floor_rate(ps, G[G_BETALINE] / G[G_VLINE] * (q_pump - q_drives - q_in - q_rv), pcav)
+    dydt[PS] = dps
+    dydt[XR] = vr
+    dydt[VR] = f_r / G[G_MR]
+    dydt[Y] = vy
+    dydt[VY] = f_y / G[G_MUY]
+    dydt[PUY] = dpuy
+    OG[OG_QPUMP] = q_pump
+    OG[OG_QGEO] = q_geo
+    OG[OG_GAMMA] = gamma
+    OG[OG_QREG] = q_in
+    OG[OG_QRELIEF] = q_rv
+    OG[OG_PPUMP] = ps * q_pump
+    OG[OG_PCOMPSUP] = ps * G[G_VLINE] / G[G_BETALINE] * dps
+    OG[OG_PRELIEF] = ps * q_rv
+    # regulator losses: inlet edge, outlet edge and bleed to tank, work on the control piston
+    OG[OG_PREG] = (ps - puy) * q_in + puy * q_out + puy * q_bleed + puy * G[G_AUY] * vy
+    OG[OG_PCOMPREG] = puy * vuy / beta * dpuy
+    return 0

@@ -1,0 +1,427 @@
+"""The hydraulic network as a Python object: parameter packing, named state layout, stepping, diagnostics.
+
+One pump feeds ``n`` drives (servo valve + cylinder). Drive ``i`` uses the cylinder of joint type
+``drive_types[i]``. The state is one flat float64 vector (see :meth:`HydraulicSystem.state_names`); the
+compiled kernels live in :mod:`exo_mj.hydraulics.model` and :mod:`exo_mj.hydraulics.integrate`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from exo_mj.errors import SimulationDiverged
+from exo_mj.hydraulics import integrate as I
+from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.params import HydraulicParams
+
+FIDELITY_LEVELS = ("full", "reduced")
+
+DRIVE_STATE_NAMES = ("current", "armature_angle", "armature_rate", "p_y1", "p_y2", "spool", "spool_velocity",
+                     "p_a", "p_b", "rod_position", "rod_velocity")
+DRIVE_STATE_UNITS = ("A", "rad", "rad/s", "Pa", "Pa", "m", "m/s", "Pa", "Pa", "m", "m/s")
+PUMP_STATE_NAMES = ("supply_pressure", "regulator_spool", "regulator_velocity", "control_piston",
+                    "control_velocity", "control_pressure")
+PUMP_STATE_UNITS = ("Pa", "m", "m/s", "m", "m/s", "Pa")
+# States that the reduced fidelity level holds constant.
+REDUCED_FROZEN = (M.PHI, M.OMG, M.PY1, M.PY2, M.VS)
+
+DEFAULT_DRIVE_TYPES = ("hip", "knee", "ankle", "hip", "knee", "ankle", "shoulder", "elbow", "shoulder", "elbow")
+DEFAULT_DRIVE_NAMES = ("left_hip_cyl", "left_knee_cyl", "left_ankle_cyl", "right_hip_cyl", "right_knee_cyl",
+                       "right_ankle_cyl", "left_shoulder_cyl", "left_elbow_cyl", "right_shoulder_cyl",
+                       "right_elbow_cyl")
+
+
+def pack_globals(p: HydraulicParams, fidelity="full"):
+    """Global parameter vector G (NG,) from the dataclasses."""
+    G = np.zeros(M.NG)
+    f, pu, sl = p.fluid, p.pump, p.supply
+    rho = f.density
+    G[M.G_RHO] = rho
+    G[M.G_BETA] = f.bulk_modulus
+    G[M.G_PT] = f.tank_pressure
+    G[M.G_PCAV] = f.cavitation_pressure
+    G[M.G_DPLAM] = f.laminar_pressure
+    G[M.G_QGEO] = pu.max_flow
+    G[M.G_PLEAK] = pu.leakage
+    G[M.G_RSW] = pu.swashplate_radius
+    G[M.G_YMAX] = pu.control_stroke
+    G[M.G_GMAX] = pu.max_angle
+    G[M.G_MR] = pu.regulator_spool_mass
+    G[M.G_BR] = pu.regulator_damping
+    G[M.G_FR] = pu.regulator_area
+    G[M.G_CR] = pu.regulator_spring
+    G[M.G_KR] = pu.regulator_discharge * pu.regulator_port_width * math.sqrt(2.0 / rho)
+    G[M.G_LAPR] = pu.regulator_lap
+    G[M.G_EPSR] = pu.regulator_smoothing
+    G[M.G_XRSTOP] = pu.regulator_stop
+    G[M.G_KBLEED] = pu.regulator_discharge * math.pi * pu.bleed_diameter**2 / 4 * math.sqrt(2.0 / rho)
+    G[M.G_AUY] = pu.control_piston_area
+    G[M.G_MUY] = pu.control_mass
+    G[M.G_BUY] = pu.control_damping
+    G[M.G_CUY] = pu.control_spring
+    G[M.G_P0UY] = pu.control_preload
+    G[M.G_PPO] = pu.control_resistance
+    G[M.G_VUY] = pu.control_chamber_volume
+    G[M.G_KSTOPY] = pu.control_stop_stiffness
+    G[M.G_PRELIEF] = pu.relief_pressure
+    G[M.G_KRELIEF] = pu.relief_gain
+    G[M.G_VLINE] = sl.volume
+    G[M.G_BETALINE] = sl.bulk_modulus
+    G[M.G_KSTOPR] = 1.0e6
+    G[M.G_FIDELITY] = FIDELITY_LEVELS.index(fidelity)
+    G[M.G_COILMODE] = 1.0 if p.amplifier.drive == "voltage" else 0.0
+    return G
+
+
+def valve_flow_gain(p: HydraulicParams, pressure_drop):
+    """Flow per unit spool displacement for a valve drop (both edges together) of pressure_drop (Pa), m^2/s."""
+    v = p.valve
+    return v.spool_discharge * v.port_width * math.sqrt(pressure_drop / p.fluid.density)
+
+
+def pack_drives(p: HydraulicParams, drive_types, supply_pressure=None):
+    """Drive parameter matrix D (n, ND). Amplifier gains are set for the given supply pressure (Pa)."""
+    v, amp, rho = p.valve, p.amplifier, p.fluid.density
+    ps = supply_pressure if supply_pressure is not None else p.pump.pressure_setpoint
+    D = np.zeros((len(drive_types), M.ND))
+    for i, jt in enumerate(drive_types):
+        c = p.cylinders[jt]
+        d = D[i]
+        d[M.D_R] = v.coil_resistance
+        d[M.D_L] = v.coil_inductance
+        d[M.D_CL] = v.coil_inductance * (v.armature_line_length / (3.0 * v.air_gap)) ** 2
+        d[M.D_TAUC] = v.current_loop_time_constant
+        d[M.D_KT] = v.torque_constant
+        d[M.D_CARM] = v.armature_stiffness
+        d[M.D_JA] = v.armature_inertia
+        d[M.D_BA] = v.armature_damping
+        d[M.D_LF] = v.flapper_length
+        d[M.D_LOC] = v.feedback_arm
+        d[M.D_KW] = v.feedback_stiffness
+        d[M.D_ANHD] = v.nozzle_force_factor * v.nozzle_area
+        d[M.D_KFSTOP] = v.flapper_stop_stiffness * v.flapper_length  # N/m at the nozzle
+        d[M.D_KAP] = v.inlet_discharge * v.inlet_area * math.sqrt(2.0 / rho)
+        d[M.D_KC] = v.nozzle_discharge * math.pi * v.nozzle_diameter * math.sqrt(2.0 / rho)
+        d[M.D_H0] = v.flapper_gap
+        d[M.D_EPSH] = 0.02 * v.flapper_gap
+        d[M.D_VC] = v.control_chamber_volume
+        d[M.D_AS] = v.spool_area
+        d[M.D_MS] = v.spool_mass
+        d[M.D_BS] = v.spool_damping
+        d[M.D_CS] = v.spool_spring
+        d[M.D_FCS] = v.spool_coulomb_friction
+        d[M.D_XSTOP] = v.spool_stop
+        d[M.D_KSSTOP] = v.spool_stop_stiffness
+        d[M.D_KV] = v.spool_discharge * v.port_width * math.sqrt(2.0 / rho)
+        d[M.D_U0] = v.underlap
+        d[M.D_EPSX] = v.opening_smoothing
+        d[M.D_KFF] = v.flow_force_factor * 2.0 * v.spool_discharge * 0.98 * math.cos(v.jet_angle) * v.port_width
+        d[M.D_TAUV] = v.reduced_time_constant
+        d[M.D_PREF] = v.reduced_reference_pressure
+        d[M.D_XRATED] = v.rated_stroke
+        d[M.D_IN] = v.rated_current
+        d[M.D_AA] = c.area_a
+        d[M.D_AB] = c.area_b
+        d[M.D_V0A] = c.dead_volume_a
+        d[M.D_V0B] = c.dead_volume_b
+        d[M.D_STROKE] = c.stroke
+        d[M.D_BV] = c.viscous_friction
+        d[M.D_FC] = c.coulomb_friction
+        d[M.D_VF] = c.friction_velocity
+        d[M.D_CLEAK] = c.leakage
+        d[M.D_KSTOP] = c.stop_stiffness
+        d[M.D_BSTOP] = c.stop_damping
+        # Position loop (Fig. 10). Velocity gain of valve + cylinder at half the supply across the valve:
+        # K_q = dv/di = x_r / i_N * flow gain / A. K_p = loop_gain / K_q; feed-forward 1/K_q per m/s.
+        area = 0.5 * (c.area_a + c.area_b)
+        kq = v.rated_stroke / v.rated_current * valve_flow_gain(p, 0.5 * ps) / area  # (m/s)/A
+        d[M.D_KP] = amp.loop_gain / kq
+        d[M.D_KVFF] = amp.feedforward / kq
+        d[M.D_ISAT] = amp.saturation * v.rated_current
+    return D
+
+
+class HydraulicSystem:
+    """Pump + n drives, stepped by the compiled integrators.
+
+    Args:
+        params: HydraulicParams.
+        drive_types: joint type per drive (default: the exoskeleton's 10 cylinders).
+        drive_names: names per drive (the MuJoCo actuator names).
+        fidelity: "full" (the paper's equations) or "reduced" (first-order spool, quasi-static pilot).
+    """
+
+    def __init__(self, params=None, drive_types=DEFAULT_DRIVE_TYPES, drive_names=None, fidelity="full"):
+        if fidelity not in FIDELITY_LEVELS:
+            raise ValueError(f"fidelity must be one of {FIDELITY_LEVELS}")
+        self.params = params or HydraulicParams()
+        self.drive_types = tuple(drive_types)
+        self.drive_names = tuple(drive_names or (DEFAULT_DRIVE_NAMES if len(drive_types) == 10 else
+                                                 [f"drive{i}" for i in range(len(drive_types))]))
+        self.fidelity = fidelity
+        self.n = len(self.drive_types)
+        self.nstate = M.NPUMP + M.NDRV * self.n
+        self.G = pack_globals(self.params, fidelity)
+        self.D = pack_drives(self.params, self.drive_types)
+        self.S = np.zeros(M.NS)
+        self.S[M.S_PSET] = self.params.pump.pressure_setpoint
+        self.U = np.zeros((self.n, M.NU))
+        self.A = np.zeros((self.n, self.n))
+        self.y = np.zeros(self.nstate)
+        self.t = 0.0
+        # scratch and accumulators, allocated once
+        self.work = np.zeros((6, self.nstate))
+        self.O = np.zeros((self.n, M.NO))
+        self.OG = np.zeros(M.NOG)
+        self.O4 = np.zeros((self.n, M.NO))
+        self.OG4 = np.zeros(M.NOG)
+        self.avg = np.zeros((self.n, M.NO))
+        self.avg_g = np.zeros(M.NOG)
+        self.ledger_d = np.zeros((self.n, M.NO))
+        self.ledger_g = np.zeros(M.NOG)
+        self.clamps = np.zeros(2 + 4 * self.n, dtype=np.int64)
+        self.merson_stats = np.zeros(3, dtype=np.int64)
+        self.dydt = np.zeros(self.nstate)
+        self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
+        self.y[:] = self.rest_state()
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def cylinders(self):
+        return [self.params.cylinders[jt] for jt in self.drive_types]
+
+    def drive_index(self, i, k):
+        """Index in y of state k (a model constant such as M.PA) of drive i."""
+        return M.NPUMP + M.NDRV * i + k
+
+    def state_names(self):
+        names = [f"pump.{s}" for s in PUMP_STATE_NAMES]
+        for name in self.drive_names:
+            names += [f"{name}.{s}" for s in DRIVE_STATE_NAMES]
+        return names
+
+    def state_units(self):
+        return list(PUMP_STATE_UNITS) + list(DRIVE_STATE_UNITS) * self.n
+
+    def active_state_mask(self):
+        """True for the states the current fidelity level integrates."""
+        mask = np.ones(self.nstate, dtype=bool)
+        if self.fidelity == "reduced":
+            for i in range(self.n):
+                for k in REDUCED_FROZEN:
+                    mask[self.drive_index(i, k)] = False
+        return mask
+
+    @property
+    def n_active_states(self):
+        return int(self.active_state_mask().sum())
+
+    def pressure_state_indices(self):
+        idx = [M.PS, M.PUY]
+        for i in range(self.n):
+            idx += [self.drive_index(i, k) for k in (M.PY1, M.PY2, M.PA, M.PB)]
+        return np.array(idx)
+
+    # ------------------------------------------------------------------ inputs
+    def set_prescribed_masses(self, masses):
+        """Prescribed-load mode: rods are independent masses (kg), A = diag(1/m)."""
+        self.A[:, :] = 0.0
+        for i, m in enumerate(masses):
+            self.A[i, i] = 1.0 / m
+
+    def block_rods(self):
+        """Hold every rod still (A = 0): blocked-load tests."""
+        self.A[:, :] = 0.0
+        self.U[:, M.U_ABIAS] = 0.0
+
+    def set_pressure_setpoint(self, p_set):
+        self.S[M.S_PSET] = p_set
+
+    def set_reference(self, c0, c1=0.0, amp=0.0, omega=0.0, phase=0.0, t0=None):
+        """Rod position reference per drive: z_ref(t) = c0 + c1 (t - t0) + amp sin(omega t + phase) (m)."""
+        self.U[:, M.U_C0] = c0
+        self.U[:, M.U_C1] = c1
+        self.U[:, M.U_A] = amp
+        self.U[:, M.U_W] = omega
+        self.U[:, M.U_PH] = phase
+        self.S[M.S_T0] = self.t if t0 is None else t0
+
+    def set_load(self, l0, l1=0.0, amp=0.0, omega=0.0, phase=0.0):
+        """External load P_eo per drive (N, opposing extension when positive): l0 + l1 (t - t0) + amp sin(...)."""
+        self.U[:, M.U_L0] = l0
+        self.U[:, M.U_L1] = l1
+        self.U[:, M.U_LA] = amp
+        self.U[:, M.U_LW] = omega
+        self.U[:, M.U_LPH] = phase
+
+    def set_open_loop_current(self, current):
+        """Position loop off; demanded current per drive (A)."""
+        self.U[:, M.U_KPON] = 0.0
+        self.U[:, M.U_IBIAS] = current
+
+    def set_closed_loop(self, bias_current=0.0):
+        self.U[:, M.U_KPON] = 1.0
+        self.U[:, M.U_IBIAS] = bias_current
+
+    # ------------------------------------------------------------------ state
+    def rest_state(self):
+        """A plausible state before equilibrium: supply at the setpoint, pilots at half supply, rods mid-stroke."""
+        y = np.zeros(self.nstate)
+        ps = self.S[M.S_PSET]
+        y[M.PS] = ps
+        for i, c in enumerate(self.cylinders):
+            b = M.NPUMP + M.NDRV * i
+            y[b + M.PY1] = y[b + M.PY2] = 0.5 * ps
+            y[b + M.PA] = 0.5 * ps * c.area_b / (c.area_a + c.area_b) * 2 * 0.5
+            y[b + M.PB] = y[b + M.PA] * c.area_a / c.area_b
+            y[b + M.Z] = 0.5 * c.stroke
+        y[M.Y] = 0.5 * self.params.pump.control_stroke
+        return y
+
+    def evaluate(self, t=None, y=None):
+        """dy/dt, drive outputs O (n, NO) and global outputs OG at (t, y); copies."""
+        y = self.y if y is None else np.asarray(y, dtype=float)
+        t = self.t if t is None else t
+        dydt = np.zeros(self.nstate)
+        O = np.zeros((self.n, M.NO))
+        OG = np.zeros(M.NOG)
+        M.rhs(t, y, self.G, self.S, self.D, self.U, self.A, dydt, O, OG)
+        return dydt, O, OG
+
+    def rhs_function(self):
+        """f(t, y) -> dy/dt for scipy (allocates; reference use only)."""
+        G, S, D, U, A = self.G, self.S, self.D, self.U, self.A
+        O = np.zeros((self.n, M.NO))
+        OG = np.zeros(M.NOG)
+
+        def f(t, y):
+            dydt = np.empty_like(y)
+            M.rhs(t, y, G, S, D, U, A, dydt, O, OG)
+            return dydt
+
+        return f
+
+    # ------------------------------------------------------------------ stepping
+    def step_rk4(self, dt, h):
+        """Advance by dt (s) with RK4 sub-steps of about h (s); returns the average drive outputs over dt."""
+        nsub = max(1, int(round(dt / h)))
+        t_new, code = I.advance_rk4(self.t, self.y, dt / nsub, nsub, self.G, self.S, self.D, self.U, self.A,
+                                    self.work, self.O, self.OG, self.avg, self.avg_g, self.ledger_d,
+                                    self.ledger_g, self.clamps)
+        if code != 0:
+            self._raise_diverged(t_new)
+        self.t = t_new
+        return self.avg
+
+    def step_merson(self, dt, rtol=1e-7, atol=None, h0=1e-6, hmax=1e-4):
+        """Advance by dt with adaptive RK-Merson (the paper's method)."""
+        atol = self.default_atol() * (rtol / 1e-7) if atol is None else atol
+        if not hasattr(self, "_h_merson"):
+            self._h_merson = h0
+        t_end = self.t + dt
+        t_new, h, code = I.advance_merson(self.t, self.y, t_end, self._h_merson, hmax, rtol, atol, self.G, self.S,
+                                          self.D, self.U, self.A, self.work, self.O, self.OG, self.O4, self.OG4,
+                                          self.avg, self.avg_g, self.ledger_d, self.ledger_g, self.clamps,
+                                          self.merson_stats)
+        if code != 0:
+            self._raise_diverged(t_new)
+        self._h_merson = h
+        self.t = t_end
+        return self.avg
+
+    def default_atol(self):
+        """Absolute tolerances per state: ~1e-7 of each state's natural scale."""
+        scale = np.empty(self.nstate)
+        ps = self.params.pump.pressure_setpoint
+        scale[:M.NPUMP] = (ps, 1e-3, 1e-1, 1e-2, 1.0, ps)
+        v = self.params.valve
+        drv = np.array((v.rated_current, 1e-3, 10.0, ps, ps, v.rated_stroke, 0.1, ps, ps, 0.1, 0.5))
+        for i in range(self.n):
+            scale[M.NPUMP + M.NDRV * i: M.NPUMP + M.NDRV * (i + 1)] = drv
+        return 1e-7 * scale
+
+    def _raise_diverged(self, t):
+        names = self.state_names()
+        bad = np.flatnonzero(~np.isfinite(self.y))
+        k = int(bad[0]) if bad.size else 0
+        name = names[k]
+        drive = name.split(".")[0] if not name.startswith("pump.") else None
+        raise SimulationDiverged(t, name, self.y[k], drive=drive, reason="non-finite state")
+
+    def reset_ledger(self):
+        self.ledger_d[:] = 0.0
+        self.ledger_g[:] = 0.0
+        self.clamps[:] = 0
+
+    # ------------------------------------------------------------------ diagnostics
+    def ledger(self):
+        """Energy books (J) since the last reset: pump energy, useful work and every loss, and the residual."""
+        Ld, Lg = self.ledger_d, self.ledger_g
+        out = {
+            "pump_energy": Lg[M.OG_PPUMP],
+            "useful_work": Ld[:, M.O_PUSE].sum(),
+            "useful_work_positive": Ld[:, M.O_PUSEPOS].sum(),
+            "throttling_PA": Ld[:, M.O_PPA].sum(),
+            "throttling_AT": Ld[:, M.O_PAT].sum(),
+            "throttling_PB": Ld[:, M.O_PPB].sum(),
+            "throttling_BT": Ld[:, M.O_PBT].sum(),
+            "pilot_loss": Ld[:, M.O_PPILOT].sum(),
+            "leakage_loss": Ld[:, M.O_PLEAK].sum(),
+            "relief_loss": Lg[M.OG_PRELIEF],
+            "regulator_loss": Lg[M.OG_PREG],
+            "compression_storage": Ld[:, M.O_PCOMP].sum() + Lg[M.OG_PCOMPSUP] + Lg[M.OG_PCOMPREG],
+            "cylinder_friction_work": Ld[:, M.O_PFRIC].sum(),
+        }
+        sinks = (out["useful_work"] + out["throttling_PA"] + out["throttling_AT"] + out["throttling_PB"]
+                 + out["throttling_BT"] + out["pilot_loss"] + out["leakage_loss"] + out["relief_loss"]
+                 + out["regulator_loss"] + out["compression_storage"])
+        out["residual"] = out["pump_energy"] - sinks
+        out["relative_residual"] = out["residual"] / max(abs(out["pump_energy"]), 1e-30)
+        return out
+
+    def per_drive_ledger(self):
+        Ld = self.ledger_d
+        return {name: {"useful_work": Ld[i, M.O_PUSE], "useful_work_positive": Ld[i, M.O_PUSEPOS],
+                       "throttling": Ld[i, M.O_PPA] + Ld[i, M.O_PAT] + Ld[i, M.O_PPB] + Ld[i, M.O_PBT],
+                       "throttling_edges": {"PA": Ld[i, M.O_PPA], "AT": Ld[i, M.O_PAT], "PB": Ld[i, M.O_PPB],
+                                            "BT": Ld[i, M.O_PBT]},
+                       "pilot_loss": Ld[i, M.O_PPILOT], "leakage_loss": Ld[i, M.O_PLEAK],
+                       "abs_work_estimate": None}
+                for i, name in enumerate(self.drive_names)}
+
+    def stored_energy(self, y=None):
+        """Compressive energy sum V p^2 / (2 beta) over all nodes (J), for reporting."""
+        y = self.y if y is None else y
+        beta = self.params.fluid.bulk_modulus
+        e = self.params.supply.volume * y[M.PS] ** 2 / (2 * self.params.supply.bulk_modulus)
+        pu = self.params.pump
+        e += (pu.control_chamber_volume + pu.control_piston_area * y[M.Y]) * y[M.PUY] ** 2 / (2 * beta)
+        v = self.params.valve
+        for i, c in enumerate(self.cylinders):
+            b = M.NPUMP + M.NDRV * i
+            z = min(max(y[b + M.Z], 0.0), c.stroke)
+            va = c.dead_volume_a + c.area_a * z
+            vb = c.dead_volume_b + c.area_b * (c.stroke - z)
+            e += (va * y[b + M.PA] ** 2 + vb * y[b + M.PB] ** 2) / (2 * beta)
+            if self.fidelity == "full":
+                v1 = v.control_chamber_volume + v.spool_area * y[b + M.XS]
+                v2 = v.control_chamber_volume - v.spool_area * y[b + M.XS]
+                e += (v1 * y[b + M.PY1] ** 2 + v2 * y[b + M.PY2] ** 2) / (2 * beta)
+        return e
+
+    def jacobian(self, t=None, y=None, rel=1e-7):
+        """Finite-difference Jacobian d(dy/dt)/dy (nstate, nstate) at (t, y), central differences."""
+        y0 = (self.y if y is None else np.asarray(y, dtype=float)).copy()
+        t = self.t if t is None else t
+        scale = self.default_atol() / 1e-7
+        J = np.zeros((self.nstate, self.nstate))
+        for k in range(self.nstate):
+            dk = rel * max(abs(y0[k]), scale[k])
+            yp = y0.copy()
+            yp[k] += dk
+            ym = y0.copy()
+            ym[k] -= dk
+            J[:, k] = (self.evaluate(t, yp)[0] - self.evaluate(t, ym)[0]) / (2 * dk)
+        return J
