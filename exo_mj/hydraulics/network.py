@@ -12,7 +12,6 @@ import math
 import numpy as np
 
 from exo_mj.errors import SimulationDiverged
-from exo_mj.hydraulics import integrate as I
 from exo_mj.hydraulics import model as M
 from exo_mj.hydraulics.params import HydraulicParams
 
@@ -307,7 +306,7 @@ class HydraulicSystem:
     def step_rk4(self, dt, h):
         """Advance by dt (s) with RK4 sub-steps of about h (s); returns the average drive outputs over dt."""
         nsub = max(1, int(round(dt / h)))
-        t_new, code = I.advance_rk4(self.t, self.y, dt / nsub, nsub, self.G, self.S, self.D, self.U, self.A,
+        t_new, code = M.advance_rk4(self.t, self.y, dt / nsub, nsub, self.G, self.S, self.D, self.U, self.A,
                                     self.work, self.O, self.OG, self.avg, self.avg_g, self.ledger_d,
                                     self.ledger_g, self.clamps)
         if code != 0:
@@ -321,7 +320,7 @@ class HydraulicSystem:
         if not hasattr(self, "_h_merson"):
             self._h_merson = h0
         t_end = self.t + dt
-        t_new, h, code = I.advance_merson(self.t, self.y, t_end, self._h_merson, hmax, rtol, atol, self.G, self.S,
+        t_new, h, code = M.advance_merson(self.t, self.y, t_end, self._h_merson, hmax, rtol, atol, self.G, self.S,
                                           self.D, self.U, self.A, self.work, self.O, self.OG, self.O4, self.OG4,
                                           self.avg, self.avg_g, self.ledger_d, self.ledger_g, self.clamps,
                                           self.merson_stats)
@@ -371,12 +370,13 @@ class HydraulicSystem:
             "leakage_loss": Ld[:, M.O_PLEAK].sum(),
             "relief_loss": Lg[M.OG_PRELIEF],
             "regulator_loss": Lg[M.OG_PREG],
+            "external_flow_load": Lg[M.OG_PLOAD],
             "compression_storage": Ld[:, M.O_PCOMP].sum() + Lg[M.OG_PCOMPSUP] + Lg[M.OG_PCOMPREG],
             "cylinder_friction_work": Ld[:, M.O_PFRIC].sum(),
         }
         sinks = (out["useful_work"] + out["throttling_PA"] + out["throttling_AT"] + out["throttling_PB"]
                  + out["throttling_BT"] + out["pilot_loss"] + out["leakage_loss"] + out["relief_loss"]
-                 + out["regulator_loss"] + out["compression_storage"])
+                 + out["regulator_loss"] + out["compression_storage"] + out["external_flow_load"])
         out["residual"] = out["pump_energy"] - sinks
         out["relative_residual"] = out["residual"] / max(abs(out["pump_energy"]), 1e-30)
         return out

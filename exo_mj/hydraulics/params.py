@@ -116,7 +116,8 @@ class ServoValve:
                              hi=0.01)
     spool_stop_stiffness: float = _pos(1.0e6, "N/m", "D: steel stop, stiff relative to K_w", "", hi=1e10)
     # main stage
-    port_width: float = _pos(11.0e-3, "m", "hydraulics-data.md §1.3: w = 10.2 mm +8 % for flow-force droop (D H)",
+    port_width: float = _pos(12.0e-3, "m", "hydraulics-data.md §1.3: w = 10.2 mm sized without flow force; +18 % "
+                             "offsets this model's flow-force droop at rated flow (tests/test_valve.py, D)",
                              "mu_3 pi d_3 k_n3 / mu_3: metering-edge area gradient", hi=0.2)
     spool_discharge: float = _pos(0.61, "-", "Merritt (R H)", "mu_3", hi=1.0)
     underlap: float = _nonneg(0.5e-6, "m", "Rexroth overlap E: 0-0.5 % negative (V); 0.5 um (D)",

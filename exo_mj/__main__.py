@@ -1,0 +1,3 @@
+from exo_mj.cli import main
+
+raise SystemExit(main())

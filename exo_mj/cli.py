@@ -1,0 +1,198 @@
+"""exo-mj command line: thin wrappers, no logic. Bad input -> one line on stderr, exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+# Offscreen rendering needs the GL backend chosen before mujoco is imported anywhere.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from exo_mj.errors import InputError  # noqa: E402
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: one line, exit 2
+        sys.stderr.write(f"error: command line: {message}\n")
+        raise SystemExit(2)
+
+
+def _cmd_params(args):
+    from exo_mj.hydraulics.params import describe, load_params
+
+    params = load_params(args.file)
+    rows = describe(params)
+    if args.json:
+        print(json.dumps([dict(section=s, name=n, value=v, unit=u, source=src, doc=d) for s, n, v, u, src, d in rows],
+                         indent=1))
+        return 0
+    w = max(len(f"{s}.{n}") for s, n, *_ in rows)
+    print(f"{'parameter':<{w}}  {'value':>12}  {'unit':<11}  source")
+    for s, n, v, u, src, d in rows:
+        val = f"{v:12.5g}" if isinstance(v, float) else f"{v!s:>12}"
+        print(f"{s + '.' + n:<{w}}  {val}  {u:<11}  {src}" + (f"  [{d}]" if d else ""))
+    return 0
+
+
+def _load_params_arg(args):
+    from exo_mj.hydraulics.params import load_params
+
+    return load_params(getattr(args, "params", None))
+
+
+def _cmd_valve_step(args):
+    from exo_mj import benches
+
+    pressures = args.supply_pressure or [70.0, 140.0, 210.0]
+    for p in pressures:
+        if not 20.0 <= p <= 315.0:
+            raise InputError("command line", "--supply-pressure", f"{p:g} bar out of range; allowed [20, 315] bar")
+    data = benches.valve_step_report(args.out, pressures, params=_load_params_arg(args))
+    print(benches.format_valve_step(data))
+    print(f"wrote {Path(args.out) / 'valve_step.json'} and valve_step.png")
+    return 0
+
+
+def _cmd_valve_freq(args):
+    from exo_mj import benches
+
+    if not 20.0 <= args.supply_pressure <= 315.0:
+        raise InputError("command line", "--supply-pressure", "allowed [20, 315] bar")
+    d = benches.valve_freq_report(args.out, args.supply_pressure, params=_load_params_arg(args))
+    print(f"-3 dB at {d['f_minus3dB_Hz']:.0f} Hz, -90 deg at {d['f_minus90deg_Hz']:.0f} Hz "
+          f"({args.supply_pressure:.0f} bar); wrote {Path(args.out) / 'valve_freq.png'}")
+    return 0
+
+
+def _cmd_pump_step(args):
+    from exo_mj import benches
+
+    if not 20.0 <= args.setpoint <= 210.0:
+        raise InputError("command line", "--setpoint", f"{args.setpoint:g} bar out of range; allowed [20, 210] bar")
+    if not 0.0 < args.load_flow <= 25.0:
+        raise InputError("command line", "--load-flow", "allowed (0, 25] l/min (pump maximum 27 l/min)")
+    d = benches.pump_step_report(args.out, args.setpoint, args.load_flow, params=_load_params_arg(args))
+    print(f"dip {d['dip_Pa'] / 1e5:.2f} bar, recovery {d['recovery_time_s'] * 1e3:.1f} ms, steady-state error "
+          f"{d['steady_state_error_Pa'] / 1e5:+.2f} bar; wrote {Path(args.out) / 'pump_step.png'}")
+    return 0
+
+
+def _cmd_check_model(args):
+    from exo_mj import body
+
+    path = args.model
+    if path is not None and not Path(path).is_file():
+        raise InputError(path, "<file>", "model file not found")
+    d = body.check_model(path)
+    print(json.dumps(d, indent=1) if args.json else body.format_check_model(d))
+    return 0
+
+
+def _cmd_run(args):
+    from exo_mj import runner
+
+    return runner.run_command(args)
+
+
+def _cmd_render(args):
+    from exo_mj import render
+
+    out = render.render_run(args.run_dir, args.out, camera=args.camera, width=args.width, height=args.height,
+                            fps=args.fps, progress=_progress_printer("render"))
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_plot(args):
+    from exo_mj import plots
+
+    for p in plots.make_plots(args.run_dir):
+        print(p)
+    return 0
+
+
+def _progress_printer(label):
+    if not sys.stderr.isatty():
+        return None
+
+    def report(done, total):
+        sys.stderr.write(f"\r{label}: {done}/{total} ({100 * done / max(total, 1):.0f} %)")
+        if done >= total:
+            sys.stderr.write("\n")
+
+    return report
+
+
+def build_parser():
+    p = _Parser(prog="exo-mj", description="Servo-hydraulic exoskeleton simulation (MuJoCo body + paper hydraulics)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("params", help="print the hydraulic parameters with units and sources")
+    s.add_argument("file", nargs="?", default=None, help="parameter TOML (default: built-in defaults)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_params)
+
+    s = sub.add_parser("valve-step", help="spool step response (paper Fig. 12)")
+    s.add_argument("--supply-pressure", type=float, action="append", metavar="BAR")
+    s.add_argument("--params", default=None, help="parameter TOML")
+    s.add_argument("--out", default="runs/valve-step")
+    s.set_defaults(func=_cmd_valve_step)
+
+    s = sub.add_parser("valve-freq", help="valve Bode plot with -3 dB and -90 deg frequencies")
+    s.add_argument("--supply-pressure", type=float, default=210.0, metavar="BAR")
+    s.add_argument("--params", default=None)
+    s.add_argument("--out", default="runs/valve-freq")
+    s.set_defaults(func=_cmd_valve_freq)
+
+    s = sub.add_parser("pump-step", help="supply pressure after a step in load flow")
+    s.add_argument("--setpoint", type=float, default=210.0, metavar="BAR")
+    s.add_argument("--load-flow", type=float, default=15.0, metavar="LPM")
+    s.add_argument("--params", default=None)
+    s.add_argument("--out", default="runs/pump-step")
+    s.set_defaults(func=_cmd_pump_step)
+
+    s = sub.add_parser("check-model", help="masses, strokes, moment arms and static torques of the body model")
+    s.add_argument("model", nargs="?", default=None)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_check_model)
+
+    s = sub.add_parser("run", help="run a scenario TOML and write a results bundle")
+    s.add_argument("scenario")
+    s.add_argument("--out", default=None, help="results directory (default runs/<scenario>-<timestamp>)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    s.add_argument("--force", action="store_true", help="overwrite an existing --out directory")
+    s.add_argument("--no-video", action="store_true")
+    s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("render", help="re-render the video of a saved run")
+    s.add_argument("run_dir")
+    s.add_argument("--camera", default="side")
+    s.add_argument("--out", default=None)
+    s.add_argument("--width", type=int, default=1280)
+    s.add_argument("--height", type=int, default=720)
+    s.add_argument("--fps", type=int, default=30)
+    s.set_defaults(func=_cmd_render)
+
+    s = sub.add_parser("plot", help="write the plots of a saved run")
+    s.add_argument("run_dir")
+    s.set_defaults(func=_cmd_plot)
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        sys.stderr.write(f"error: {exc.oneline()}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

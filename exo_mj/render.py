@@ -1,0 +1,264 @@
+"""Offscreen video of a saved run: the MuJoCo body replayed from qpos plus a live strip chart.
+
+The 3-D view is rendered with mujoco.Renderer (EGL, no display). Below it a
+strip chart shows supply pressure (bar) and each cylinder's force (kN) with a
+moving time cursor. The chart is drawn once with matplotlib Agg; per frame
+only the cursor and the time label are blitted onto the cached background, so
+the strip costs a few milliseconds a frame. Cylinder tendons are drawn and
+coloured by their force: red pushes the rod out, blue pulls it in, grey is idle.
+"""
+
+import os
+
+# Must precede the first `import mujoco` anywhere in the process: MuJoCo picks
+# its GL backend at import time, and this machine has only software EGL.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import imageio.v2 as imageio  # noqa: E402
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from exo_mj.errors import InputError  # noqa: E402
+from exo_mj.runio import load_run  # noqa: E402
+from exo_mj.units import BAR  # noqa: E402
+
+STRIP_FRACTION = 0.25  # share of the frame height taken by the strip chart
+# Tendon colours (RGBA) for zero force, full push and full pull.
+IDLE_RGBA = np.array([0.55, 0.55, 0.55, 1.0])
+PUSH_RGBA = np.array([0.90, 0.10, 0.05, 1.0])
+PULL_RGBA = np.array([0.10, 0.30, 0.95, 1.0])
+MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full-body shot
+
+
+def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None):
+    """Render a saved run to an MP4 video.
+
+    Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
+    with duration = time[-1] - time[0] (s); qpos is linearly interpolated
+    between samples (quaternions renormalised).
+
+    Args:
+        run_dir: the run directory (see exo_mj.runio).
+        out_path: the video file; default ``RUN_DIR/video.mp4``.
+        camera: name of a camera in the model.
+        width, height: frame size in pixels; both even (H.264 needs that).
+        fps: frames per second of video time, which equals simulated time.
+        strip: draw the strip chart in the bottom quarter of the frame.
+        progress: optional callable(frames_done, frames_total), called after each frame.
+
+    Returns:
+        Path of the written video. It appears only when complete (temp file + os.replace).
+
+    Raises:
+        InputError: the run has no body states (prescribed-load run), no usable
+            model, an unknown camera, or a bad frame size / rate.
+    """
+    run = load_run(run_dir)
+    if run.qpos is None:
+        raise InputError(run.path, "qpos", "run has no body states (prescribed-load run); nothing to render")
+    width, height, fps = _check_video_args(width, height, fps)
+    out = Path(out_path) if out_path is not None else run.path / "video.mp4"
+
+    model = _load_model(run)
+    if run.qpos.shape[1] != model.nq:
+        raise InputError(run.path / "timeseries.npz", "qpos", f"has {run.qpos.shape[1]} columns but the model has nq = {model.nq}")
+    cam_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+    if camera not in cam_names:
+        available = ", ".join(n for n in cam_names if n) or "(none)"
+        raise InputError(run.path, "--camera", f"no camera named {camera}; available: {available}")
+
+    t0 = run.time[0]
+    n_frames = int(round(fps * (run.time[-1] - t0)))
+    if n_frames < 1:
+        raise InputError(run.path / "timeseries.npz", "time", f"run lasts {run.time[-1] - t0:g} s: shorter than one frame at {fps} fps")
+    frame_times = t0 + np.arange(n_frames) / fps
+
+    strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
+    view_h = height - strip_h
+    # The offscreen framebuffer must be at least as large as the image.
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, view_h)
+    tendons = _cylinder_tendons(model, run)
+    for tid, _ in tendons:
+        model.tendon_width[tid] = max(model.tendon_width[tid], MIN_TENDON_WIDTH)
+    force_scale = max((np.abs(f).max() for _, f in tendons), default=0.0) or 1.0
+
+    opt = mujoco.MjvOption()
+    opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
+    data = mujoco.MjData(model)
+    chart = _StripChart(run, width, strip_h, fps) if strip else None
+    frame = np.empty((height, width, 3), np.uint8)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Same directory so os.replace is atomic; keep the suffix so ffmpeg picks the container.
+    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=out.suffix)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        with mujoco.Renderer(model, height=view_h, width=width) as renderer:
+            writer = imageio.get_writer(
+                tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1, pixelformat="yuv420p",
+                ffmpeg_log_level="error",
+            )
+            with writer:
+                for k, t in enumerate(frame_times):
+                    data.qpos[:] = _interp_qpos(model, run.time, run.qpos, t)
+                    for tid, force in tendons:
+                        model.tendon_rgba[tid] = _force_rgba(np.interp(t, run.time, force) / force_scale)
+                    # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
+                    mujoco.mj_forward(model, data)
+                    renderer.update_scene(data, camera=camera, scene_option=opt)
+                    frame[:view_h] = renderer.render()
+                    if chart is not None:
+                        frame[view_h:] = chart.draw(t)
+                    writer.append_data(frame)
+                    if progress is not None:
+                        progress(k + 1, n_frames)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+def _even(n):
+    return int(n) - int(n) % 2
+
+
+def _check_video_args(width, height, fps):
+    try:
+        width, height, fps = int(width), int(height), float(fps)
+    except (TypeError, ValueError):
+        raise InputError("command line", "--size/--fps", f"not numbers: {width}x{height} at {fps} fps") from None
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise InputError("command line", "--size", f"{width}x{height}: width and height must be even and >= 16 px")
+    if not 0 < fps <= 240:
+        raise InputError("command line", "--fps", f"{fps:g}: must be in (0, 240]")
+    return width, height, fps
+
+
+def _load_model(run):
+    """MjModel from summary["model"], resolved against the cwd, then the run dir and its parents."""
+    summary_file = run.path / "summary.json"
+    model_path = run.summary.get("model")
+    if not model_path:
+        raise InputError(summary_file, "model", "run names no scene model; nothing to render")
+    candidate = Path(model_path)
+    if candidate.is_absolute():
+        tried = [candidate]
+    else:
+        tried = [Path.cwd() / candidate] + [base / candidate for base in [run.path, *run.path.resolve().parents]]
+    for path in tried:
+        if path.is_file():
+            try:
+                return mujoco.MjModel.from_xml_path(str(path))
+            except ValueError as exc:
+                raise InputError(path, "model", f"MuJoCo cannot load it: {exc}") from None
+    raise InputError(summary_file, "model", f"scene file {model_path} not found (looked relative to the current directory and the run directory's parents)")
+
+
+def _cylinder_tendons(model, run):
+    """[(tendon id, force channel (N, shape (n_samples,)))] for cylinders driving a tendon."""
+    pairs = []
+    for cyl in run.cylinders:
+        aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, cyl)
+        force = run.channels.get(f"{cyl}.force")
+        if aid < 0 or force is None or model.actuator_trntype[aid] != mujoco.mjtTrn.mjTRN_TENDON:
+            continue
+        pairs.append((int(model.actuator_trnid[aid, 0]), force))
+    return pairs
+
+
+def _force_rgba(f):
+    """Tendon colour for a force normalised to [-1, 1]: grey at 0, red push, blue pull."""
+    end = PUSH_RGBA if f >= 0 else PULL_RGBA
+    a = min(abs(f), 1.0)
+    return (1.0 - a) * IDLE_RGBA + a * end
+
+
+def _interp_qpos(model, times, qpos, t):
+    """qpos at time t (s), linear between samples; free/ball quaternions renormalised.
+
+    Args:
+        times: sample times, shape (n,), increasing.
+        qpos: shape (n, nq).
+    """
+    i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+    span = times[i + 1] - times[i]
+    w = 0.0 if span <= 0 else float(np.clip((t - times[i]) / span, 0.0, 1.0))
+    q = (1.0 - w) * qpos[i] + w * qpos[i + 1]
+    for j in range(model.njnt):
+        kind = model.jnt_type[j]
+        if kind in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL):
+            # Quaternion follows the 3 position coordinates of a free joint.
+            a = model.jnt_qposadr[j] + (3 if kind == mujoco.mjtJoint.mjJNT_FREE else 0)
+            norm = np.linalg.norm(q[a : a + 4])
+            if norm > 0:
+                q[a : a + 4] /= norm
+    return q
+
+
+class _StripChart:
+    """Strip chart of supply pressure (bar) and cylinder forces (kN) over the whole run.
+
+    The static part is rendered once; draw(t) restores it and blits the cursor
+    and time label, returning an RGB image of shape (height, width, 3), uint8.
+    """
+
+    def __init__(self, run, width, height, fps):
+        dpi = 100
+        self.fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor="white")
+        self.canvas = FigureCanvasAgg(self.fig)
+        t = run.time
+        # Fonts scale with the strip so small test videos still lay out.
+        fs = float(np.clip(height / 22.0, 2.0, 9.0))
+        roomy = height >= 120  # legends and axis labels only where they can be read
+        # Axes rectangles in figure fractions: pressure on the left, forces on the right,
+        # with a legend column at the far right.
+        bottom, top = (0.22, 0.82) if roomy else (0.12, 0.9)
+        ax_p = self.fig.add_axes([0.05, bottom, 0.25, top - bottom])
+        ax_f = self.fig.add_axes([0.36, bottom, 0.50 if roomy else 0.62, top - bottom])
+        for ax in (ax_p, ax_f):
+            ax.set_xlim(t[0], t[-1])
+            ax.tick_params(labelsize=fs, length=2, pad=1)
+            ax.grid(True, alpha=0.3)
+
+        if "supply_pressure" in run.channels:
+            ax_p.plot(t, run.channels["supply_pressure"] / BAR, "C0", lw=1.0)
+        if "pressure_setpoint" in run.channels:
+            ax_p.plot(t, run.channels["pressure_setpoint"] / BAR, "k--", lw=0.7)
+        for i, cyl in enumerate(run.cylinders):
+            force = run.channels.get(f"{cyl}.force")
+            if force is not None:
+                ax_f.plot(t, force / 1e3, color=f"C{i % 10}", lw=0.9, label=cyl.removesuffix("_cyl"))
+        if roomy:
+            ax_p.set_title("supply pressure (bar)", fontsize=fs, pad=2)
+            ax_f.set_title("cylinder force (kN); 3-D tendons: red push, blue pull", fontsize=fs, pad=2)
+            ax_f.set_xlabel("time (s)", fontsize=fs, labelpad=1)
+            if ax_f.lines:
+                ax_f.legend(fontsize=fs * 0.85, ncol=2, loc="center left", bbox_to_anchor=(1.005, 0.5),
+                            frameon=False, handlelength=1.2, columnspacing=0.8, labelspacing=0.2)
+
+        self.cursors = [ax.axvline(t[0], color="k", lw=1.0, animated=True) for ax in (ax_p, ax_f)]
+        # Time label lives in figure coordinates so it never shifts the axes.
+        self.label = self.fig.text(0.005, 0.5 * bottom, "", fontsize=fs, animated=True, va="center")
+        self.canvas.draw()  # animated artists are skipped here: this is the clean background
+        self.background = self.canvas.copy_from_bbox(self.fig.bbox)
+
+    def draw(self, t):
+        """The chart with the cursor at time t (s): RGB uint8, shape (height, width, 3)."""
+        self.canvas.restore_region(self.background)
+        for line in self.cursors:
+            line.set_xdata([t, t])
+            line.axes.draw_artist(line)
+        self.label.set_text(f"t = {t:5.2f} s")
+        self.fig.draw_artist(self.label)
+        return np.asarray(self.canvas.buffer_rgba())[:, :, :3]
