@@ -14,7 +14,6 @@ import os
 # its GL backend at import time, and this machine has only software EGL.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import imageio.v2 as imageio  # noqa: E402
@@ -70,7 +69,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
 
     model = _load_model(run)
     if run.qpos.shape[1] != model.nq:
-        raise InputError(run.path / "timeseries.npz", "qpos", f"has {run.qpos.shape[1]} columns but the model has nq = {model.nq}")
+        raise InputError(
+            run.path / "timeseries.npz", "qpos", f"has {run.qpos.shape[1]} columns but the model has nq = {model.nq}"
+        )
     cam_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
     if camera not in cam_names:
         available = ", ".join(n for n in cam_names if n) or "(none)"
@@ -79,7 +80,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     t0 = run.time[0]
     n_frames = int(round(fps * (run.time[-1] - t0)))
     if n_frames < 1:
-        raise InputError(run.path / "timeseries.npz", "time", f"run lasts {run.time[-1] - t0:g} s: shorter than one frame at {fps} fps")
+        raise InputError(
+            run.path / "timeseries.npz", "time", f"run lasts {run.time[-1] - t0:g} s: shorter than one frame at {fps:g} fps"
+        )
     frame_times = t0 + np.arange(n_frames) / fps
 
     strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
@@ -95,14 +98,12 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     opt = mujoco.MjvOption()
     opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
     data = mujoco.MjData(model)
-    chart = _StripChart(run, width, strip_h, fps) if strip else None
+    chart = _StripChart(run, width, strip_h) if strip else None
     frame = np.empty((height, width, 3), np.uint8)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     # Same directory so os.replace is atomic; keep the suffix so ffmpeg picks the container.
-    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=out.suffix)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
     try:
         with mujoco.Renderer(model, height=view_h, width=width) as renderer:
             writer = imageio.get_writer(
@@ -162,7 +163,10 @@ def _load_model(run):
                 return mujoco.MjModel.from_xml_path(str(path))
             except ValueError as exc:
                 raise InputError(path, "model", f"MuJoCo cannot load it: {exc}") from None
-    raise InputError(summary_file, "model", f"scene file {model_path} not found (looked relative to the current directory and the run directory's parents)")
+    raise InputError(
+        summary_file, "model",
+        f"scene file {model_path} not found (looked relative to the current directory and the run directory's parents)",
+    )
 
 
 def _cylinder_tendons(model, run):
@@ -213,7 +217,7 @@ class _StripChart:
     and time label, returning an RGB image of shape (height, width, 3), uint8.
     """
 
-    def __init__(self, run, width, height, fps):
+    def __init__(self, run, width, height):
         dpi = 100
         self.fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor="white")
         self.canvas = FigureCanvasAgg(self.fig)
@@ -228,7 +232,8 @@ class _StripChart:
         ax_f = self.fig.add_axes([0.36, bottom, 0.50 if roomy else 0.62, top - bottom])
         for ax in (ax_p, ax_f):
             ax.set_xlim(t[0], t[-1])
-            ax.tick_params(labelsize=fs, length=2, pad=1)
+            # Tick labels would be unreadable smudges in a thumbnail-sized strip.
+            ax.tick_params(labelsize=fs, length=2, pad=1, labelleft=roomy, labelbottom=roomy)
             ax.grid(True, alpha=0.3)
 
         if "supply_pressure" in run.channels:
@@ -249,7 +254,7 @@ class _StripChart:
 
         self.cursors = [ax.axvline(t[0], color="k", lw=1.0, animated=True) for ax in (ax_p, ax_f)]
         # Time label lives in figure coordinates so it never shifts the axes.
-        self.label = self.fig.text(0.005, 0.5 * bottom, "", fontsize=fs, animated=True, va="center")
+        self.label = self.fig.text(0.005, 0.5 * bottom, "", fontsize=fs, animated=True, va="center", visible=roomy)
         self.canvas.draw()  # animated artists are skipped here: this is the clean background
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
 

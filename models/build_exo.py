@@ -88,7 +88,7 @@ TANK_MASS = 10.0
 
 # Default payload (kg, split between the two hands). Chosen with ``--report`` so that the static knee torque at
 # ``squat`` (exo_mj.body.static_joint_torques) is the paper's 370.1 N m within a few per cent.
-DEFAULT_PAYLOAD = 20.0
+DEFAULT_PAYLOAD = 30.0
 
 # ---------------------------------------------------------------------------------------------------------------
 # Joints: sagittal hinges. ``axis`` gives the sign convention of hydraulics-data.md §6 (flexion / dorsiflexion +).

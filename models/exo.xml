@@ -290,7 +290,7 @@
             <geom name="left_hand_collision" class="collision" type="box" size="0.03 0.05 0.0945" pos="0 0 -0.09563"/>
             <body name="left_hand_payload" pos="0 0 -0.189">
               <!-- half the payload (carried in both hands); body.load_model(payload_kg=...) overrides -->
-              <geom name="left_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" mass="10" material="payload"/>
+              <geom name="left_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" mass="15" material="payload"/>
             </body>
           </body>
         </body>
@@ -352,7 +352,7 @@
             <geom name="right_hand_collision" class="collision" type="box" size="0.03 0.05 0.0945" pos="0 0 -0.09563"/>
             <body name="right_hand_payload" pos="0 0 -0.189">
               <!-- half the payload (carried in both hands); body.load_model(payload_kg=...) overrides -->
-              <geom name="right_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" mass="10" material="payload"/>
+              <geom name="right_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" mass="15" material="payload"/>
             </body>
           </body>
         </body>

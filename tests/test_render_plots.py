@@ -180,6 +180,26 @@ def test_render_progress(body_run, tmp_path):
     assert calls[-1] == (5, 5) and len(calls) == 5
 
 
+def test_render_resolves_model_against_run_parents(tmp_path, monkeypatch):
+    """A repo-relative model path ("models/scene.xml") works from any cwd for runs under the repo."""
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "scene.xml").write_text(SCENE_XML)
+    run = _write_run(tmp_path / "runs" / "r", "models/scene.xml")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")  # so the real repo's models/scene.xml is not found first
+    assert render_run(run, width=32, height=32, fps=5).is_file()
+
+
+def test_render_failure_leaves_nothing(body_run, tmp_path):
+    def stop(k, n):
+        if k == 3:
+            raise KeyboardInterrupt  # e.g. the user pressing Ctrl-C mid-render
+
+    with pytest.raises(KeyboardInterrupt):
+        render_run(body_run, tmp_path / "v.mp4", width=32, height=32, fps=5, progress=stop)
+    assert not list(tmp_path.iterdir())
+
+
 def test_render_prescribed_load_run(tmp_path, scene):
     run = _write_run(tmp_path / "load", scene, with_body=False)
     with pytest.raises(InputError, match="prescribed-load run"):

@@ -325,6 +325,8 @@ def _check_value(cls, name, value, source, key):
     value = float(value)
     lo, hi = meta.get("lo"), meta.get("hi")
     rng = f"allowed {'(' if meta.get('lo_open') else '['}{lo:g}, {hi:g}] {meta['unit']}"
+    if meta["unit"] == "Pa":
+        rng += f" = [{lo / 1e5:g}, {hi / 1e5:g}] bar"
     if not math.isfinite(value):
         raise InputError(source, key, f"must be finite; {rng}")
     if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):

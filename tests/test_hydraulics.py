@@ -1,0 +1,261 @@
+"""Physics checks of the hydraulic core (issue 2). Every expected value is recomputable from the parameters."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from exo_mj.errors import InputError
+from exo_mj.hydraulics import experiments as E
+from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.equilibrium import hold_reference, solve_equilibrium
+from exo_mj.hydraulics.network import HydraulicSystem
+from exo_mj.hydraulics.params import HydraulicParams, describe, load_params, params_from_dict
+from exo_mj.hydraulics.stability import check_substep, rk4_max_step, spectrum
+from exo_mj.units import BAR, LPM
+
+TABLE3_LOADS = np.array([4038, 2960, 2960, 4038, 2960, 2960, 4230, 2342, 4230, 2342.0])  # N, paper Table 3
+
+
+def test_every_parameter_has_unit_and_source():
+    for section, name, value, unit, source, doc in describe():
+        assert unit, f"{section}.{name} has no unit"
+        assert source, f"{section}.{name} has no source"
+
+
+def test_state_count_is_the_papers_116():
+    hs = HydraulicSystem()
+    assert hs.nstate == 116 == 10 * 11 + 6
+    assert len(hs.state_names()) == 116
+    assert HydraulicSystem(fidelity="reduced").n_active_states == 66
+
+
+def test_parameter_validation_messages(tmp_path):
+    bad = tmp_path / "h.toml"
+    bad.write_text("[cylinder.knee]\nbore = 0.02\nrod_diameter = 0.02\n")
+    with pytest.raises(InputError, match=r"cylinder.knee.rod_diameter: .*smaller than the bore"):
+        load_params(bad)
+    with pytest.raises(InputError, match=r"pump.pressure_setpoint: .*\[20, 210\] bar"):
+        params_from_dict({"pump": {"pressure_setpoint": 5e6 * 10}})
+    with pytest.raises(InputError, match=r"valve.colour: unknown key"):
+        params_from_dict({"valve": {"colour": 1.0}})
+    with pytest.raises(InputError, match="dead_volume_a"):
+        params_from_dict({"cylinder": {"hip": {"dead_volume_a": -1e-6}}})
+    with pytest.raises(InputError, match="file not found"):
+        load_params(tmp_path / "missing.toml")
+
+
+def test_compiled_rhs_equals_python_twin_on_random_states():
+    """The compiled RHS and the same function run by the Python interpreter agree to ~1e-12."""
+    rng = np.random.default_rng(1)
+    hs = HydraulicSystem()
+    hs.set_prescribed_masses(rng.uniform(5, 80, 10))
+    hs.set_reference(rng.uniform(0, 0.1, 10), c1=rng.uniform(-0.1, 0.1, 10))
+    hs.set_closed_loop()
+    for trial in range(3):
+        y = hs.rest_state() * (1 + 0.3 * rng.standard_normal(hs.nstate))
+        for i in range(hs.n):
+            y[hs.drive_index(i, M.XS)] = rng.uniform(-3e-4, 3e-4)
+            y[hs.drive_index(i, M.PHI)] = rng.uniform(-2e-3, 2e-3)
+            y[hs.drive_index(i, M.V)] = rng.uniform(-0.2, 0.2)
+        d1 = np.zeros(hs.nstate)
+        d2 = np.zeros(hs.nstate)
+        o1, o2 = np.zeros((10, M.NO)), np.zeros((10, M.NO))
+        g1, g2 = np.zeros(M.NOG), np.zeros(M.NOG)
+        M.rhs(0.3, y, hs.G, hs.S, hs.D, hs.U, hs.A, d1, o1, g1)
+        M.rhs.py_func(0.3, y, hs.G, hs.S, hs.D, hs.U, hs.A, d2, o2, g2)
+        scale = np.maximum(np.abs(d1), 1e-300)
+        assert np.max(np.abs(d1 - d2) / (np.abs(d1).max())) < 1e-12
+        np.testing.assert_allclose(o1, o2, rtol=1e-12, atol=1e-9)
+        del scale
+
+
+def test_mass_conservation_at_every_node_on_random_states():
+    """Net inflow = (V/beta) dp/dt + dV/dt at the cylinder chambers, the pilot chambers and the supply line."""
+    rng = np.random.default_rng(7)
+    p = HydraulicParams()
+    hs = HydraulicSystem(p)
+    beta = p.fluid.bulk_modulus
+    for trial in range(5):
+        y = hs.rest_state()
+        y[M.PS] = rng.uniform(50, 200) * BAR
+        for i, c in enumerate(hs.cylinders):
+            b = hs.drive_index(i, 0)
+            y[b + M.PA], y[b + M.PB] = rng.uniform(5, 150, 2) * BAR
+            y[b + M.PY1], y[b + M.PY2] = rng.uniform(20, 100, 2) * BAR
+            y[b + M.XS] = rng.uniform(-2.5e-4, 2.5e-4)
+            y[b + M.VS] = rng.uniform(-0.05, 0.05)
+            y[b + M.Z] = rng.uniform(0.1, 0.9) * c.stroke
+            y[b + M.V] = rng.uniform(-0.2, 0.2)
+        dydt, O, OG = hs.evaluate(0.0, y)
+        v = p.valve
+        q_total = 0.0
+        for i, c in enumerate(hs.cylinders):
+            b = hs.drive_index(i, 0)
+            va = c.dead_volume_a + c.area_a * y[b + M.Z]
+            vb = c.dead_volume_b + c.area_b * (c.stroke - y[b + M.Z])
+            q_leak = c.leakage * (y[b + M.PA] - y[b + M.PB])
+            # chamber A: inflow from the valve minus leakage = V/beta dp/dt + A_A v
+            lhs = O[i, M.O_QA] - q_leak
+            rhs = va / beta * dydt[b + M.PA] + c.area_a * y[b + M.V]
+            assert lhs == pytest.approx(rhs, rel=1e-10, abs=1e-16)
+            lhs = O[i, M.O_QB] + q_leak
+            rhs = vb / beta * dydt[b + M.PB] - c.area_b * y[b + M.V]
+            assert lhs == pytest.approx(rhs, rel=1e-10, abs=1e-16)
+            # pilot chambers: sum over both = total inflow - outflow; check through the supply balance below
+            v1 = v.control_chamber_volume + v.spool_area * y[b + M.XS]
+            v2 = v.control_chamber_volume - v.spool_area * y[b + M.XS]
+            pilot_in = O[i, M.O_QPILOT]
+            k_c = v.nozzle_discharge * math.pi * v.nozzle_diameter * math.sqrt(2 / p.fluid.density)
+            h = v.flapper_length * y[b + M.PHI]
+            dpl = p.fluid.laminar_pressure
+            eps = 0.02 * v.flapper_gap
+            f1 = 0.5 * ((v.flapper_gap - h) + math.sqrt((v.flapper_gap - h) ** 2 + eps**2))
+            f2 = 0.5 * ((v.flapper_gap + h) + math.sqrt((v.flapper_gap + h) ** 2 + eps**2))
+            qn = (k_c * f1 * M.ssqrt(y[b + M.PY1], dpl) + k_c * f2 * M.ssqrt(y[b + M.PY2], dpl))
+            lhs = pilot_in - qn
+            rhs = v1 / beta * dydt[b + M.PY1] + v2 / beta * dydt[b + M.PY2]  # dV1 + dV2 = 0
+            assert lhs == pytest.approx(rhs, rel=1e-9, abs=1e-16)
+            q_total += O[i, M.O_QSUP]
+        # supply line (4.3)-(4.4): pump flow - drives - regulator - relief = K_cz dp/dt
+        lhs = OG[M.OG_QPUMP] - q_total - OG[M.OG_QREG] - OG[M.OG_QRELIEF]
+        rhs = p.supply.volume / p.supply.bulk_modulus * dydt[M.PS]
+        assert lhs == pytest.approx(rhs, rel=1e-10, abs=1e-16)
+
+
+@pytest.fixture(scope="module")
+def valve_steps():
+    return {p: E.valve_step(p * BAR) for p in (70, 210)}
+
+
+def test_valve_step_t90_in_catalogue_class(valve_steps):
+    t90_210 = valve_steps[210]["t90_s"]
+    assert 3e-3 <= t90_210 <= 8e-3  # Moog G77x: 0-100 % in 4 ms; hydraulics-data.md §1
+    # slower at 70 bar, roughly as p^-1/2: the ratio lies between 1 and sqrt(3)
+    ratio = valve_steps[70]["t90_s"] / t90_210
+    assert 1.2 < ratio < math.sqrt(3) * 1.1
+
+
+def test_pilot_flow_in_catalogue_range(valve_steps):
+    assert 0.3 * LPM <= valve_steps[210]["pilot_flow_m3s"] <= 0.8 * LPM
+
+
+def test_steady_spool_position_matches_torque_balance(valve_steps):
+    v = HydraulicParams().valve
+    expected = v.steady_spool_position(v.rated_current)  # K_t i / ((r + b) K_w)
+    assert valve_steps[210]["final_spool_m"] == pytest.approx(expected, rel=0.01)
+
+
+def test_rated_flow_within_5_percent_of_10_lpm():
+    q, _ = E.rated_flow()
+    assert q == pytest.approx(10 * LPM, rel=0.05)
+
+
+def test_pump_settles_within_droop_and_loop_is_stable():
+    droop = 4 * BAR  # Rexroth RD 92711: DR pressure rise q_max -> 0 about 4 bar
+    r = E.pump_step(210 * BAR, 15 * LPM)
+    assert abs(r["steady_state_error_Pa"]) <= droop
+    assert r["dip_Pa"] > 0  # the step is felt
+    for p_set in (20, 100, 210):
+        ev_pump, _ = E.pump_loop_eigenvalues(p_set * BAR)
+        assert ev_pump.real.max() < 0, f"unstable regulator at {p_set} bar: {ev_pump}"
+
+
+def _transient_system(fidelity="full"):
+    hs = HydraulicSystem(drive_types=("knee",), drive_names=("knee",), fidelity=fidelity)
+    hs.set_prescribed_masses([40.0])
+    z0 = 0.05
+    i_d = solve_equilibrium(hs, [z0], [1500.0])
+    hold_reference(hs, i_d)
+    # reference ramp 0.15 m/s after t = 0 plus a small sine: valve, cylinder and pump all move
+    hs.set_reference(hs.U[0, M.U_C0], c1=0.15, amp=0.004, omega=2 * math.pi * 8, phase=0.0, t0=0.0)
+    return hs
+
+
+def _record(hs, step, T=0.2, dt=1e-3):
+    rows = []
+    for _ in range(int(round(T / dt))):
+        step(hs, dt)
+        _, O, _ = hs.evaluate()
+        b = hs.drive_index(0, 0)
+        rows.append((O[0, M.O_FNET], hs.y[b + M.PA], hs.y[b + M.PB], hs.y[M.PS], hs.y[b + M.XS]))
+    return np.array(rows)
+
+
+def _normalised_error(a, b):
+    rng = b.max(axis=0) - b.min(axis=0)
+    return (np.abs(a - b).max(axis=0) / rng).max()
+
+
+def test_fast_integrator_agrees_with_radau_and_merson():
+    ref_sys = _transient_system()
+    y0 = ref_sys.y.copy()
+    f = ref_sys.rhs_function()
+    times = np.arange(1, 201) * 1e-3
+    sol = solve_ivp(f, (0.0, 0.2), y0, method="Radau", rtol=1e-9, atol=ref_sys.default_atol() * 1e-2,
+                    t_eval=times)
+    assert sol.success
+    rows = []
+    for k in range(len(times)):
+        _, O, _ = ref_sys.evaluate(times[k], sol.y[:, k])
+        b = ref_sys.drive_index(0, 0)
+        yk = sol.y[:, k]
+        rows.append((O[0, M.O_FNET], yk[b + M.PA], yk[b + M.PB], yk[M.PS], yk[b + M.XS]))
+    radau = np.array(rows)
+    rk4 = _record(_transient_system(), lambda hs, dt: hs.step_rk4(dt, 20e-6))
+    merson = _record(_transient_system(), lambda hs, dt: hs.step_merson(dt, rtol=1e-8))
+    assert _normalised_error(rk4, radau) < 0.005
+    assert _normalised_error(merson, radau) < 0.005
+
+
+def test_energy_ledger_closes_on_paper_standup_loads():
+    """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close within 0.5 %."""
+    hs = HydraulicSystem()
+    hs.set_prescribed_masses([40.0] * 10)
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    z0 = 0.2 * strokes
+    i_d = solve_equilibrium(hs, z0, TABLE3_LOADS)
+    hold_reference(hs, i_d)
+    amp = 0.3 * strokes
+    hs.set_reference(hs.U[:, M.U_C0] + amp, amp=amp, omega=2 * math.pi / 3.0, phase=-math.pi / 2, t0=0.0)
+    hs.reset_ledger()
+    e0 = hs.stored_energy()
+    for _ in range(3000):
+        hs.step_rk4(1e-3, 20e-6)
+    books = hs.ledger()
+    assert books["pump_energy"] > 0
+    assert abs(books["relative_residual"]) < 0.005
+    # the compression term integrates to the change of V p^2 / (2 beta) up to the moving-wall correction
+    assert books["compression_storage"] == pytest.approx(hs.stored_energy() - e0, abs=0.02 * books["pump_energy"])
+    # every cylinder traced its reference
+    for i in range(10):
+        _, O, _ = hs.evaluate()
+    z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
+    assert np.all(np.abs(z - z0) < 0.01)  # back at the start after one period
+
+
+def test_startup_check_refuses_unstable_substep():
+    hs = HydraulicSystem(drive_types=("knee",), drive_names=("knee",))
+    hs.set_prescribed_masses([40.0])
+    hold_reference(hs, solve_equilibrium(hs, [0.05], [1000.0]))
+    ev = spectrum(hs)
+    h_max = rk4_max_step(ev)
+    assert 5e-6 < h_max < 1e-4
+    info = check_substep(hs, 20e-6)
+    assert info["rk4_max_stable_step_s"] == pytest.approx(h_max)
+    with pytest.raises(InputError, match="outside RK4's stability region"):
+        check_substep(hs, 1.2 * h_max)
+
+
+def test_reduced_fidelity_against_full():
+    """Reduced level: step response within the §1.6 fit error; forces close to the full model."""
+    full = E.valve_step(210 * BAR)
+    red = E.valve_step(210 * BAR, fidelity="reduced")
+    t = full["time"]
+    err_step = np.sqrt(np.mean((full["fraction"] - np.interp(t, red["time"], red["fraction"])) ** 2))
+    assert err_step < 0.05  # RMS error of the normalised step, stated in docs/fidelity.md
+    a = _record(_transient_system("full"), lambda hs, dt: hs.step_rk4(dt, 20e-6))
+    b = _record(_transient_system("reduced"), lambda hs, dt: hs.step_rk4(dt, 20e-6))
+    force_err = np.sqrt(np.mean((a[:, 0] - b[:, 0]) ** 2)) / (a[:, 0].max() - a[:, 0].min())
+    assert force_err < 0.10
