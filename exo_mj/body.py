@@ -57,8 +57,7 @@ def _make_free_root(spec):
     x0, z0 = pelvis.pos[0], pelvis.pos[2]
     for name in C.ROOT_JOINTS:
         spec.delete(spec.joint(name))
-    # a free joint must be the first joint of its body: re-create the remaining joints after it (there are none)
-    pelvis.add_freejoint(name="root")
+    pelvis.add_freejoint(name="root")  # the pelvis has no other joints, so the free joint is its first
     for key in spec.keys:
         q = np.array(key.qpos)
         if q.size != 3 + len(C.JOINTS):
@@ -336,3 +335,37 @@ def format_check_model(d):
         ratio = "-" if j["ratio"] is None else f"{j['ratio']:.2f}"
         lines.append(f"  {name:16s} {j['static_torque_squat_Nm']:+17.1f} {t1:>11s} {ratio:>6s}")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Rendering aid
+# ---------------------------------------------------------------------------------------------------------------
+def add_cylinder_geoms(model, data, scene, barrel_rgba=(0.8, 0.18, 0.1, 1.0), rod_rgba=(0.85, 0.87, 0.9, 1.0)):
+    """Append a barrel and a rod capsule per cylinder to an :class:`mujoco.MjvScene` (after ``update_scene``).
+
+    The tendon itself is drawn as one capsule; this draws the barrel (from the base site, length stroke +
+    dead_length / 2, radius bore / 2 + 4 mm wall) and the rod (from the rod site into the barrel, radius rod / 2) so
+    that the extension is visible in videos. Returns the number of geoms added (stops when the scene is full).
+    """
+    added = 0
+    for name in C.CYLINDERS:
+        g = C.CYLINDER_GEOMETRY[C.CYLINDER_TYPE[name]]
+        p0 = data.site_xpos[model.site(f"{name}_base").id]
+        p1 = data.site_xpos[model.site(f"{name}_rod").id]
+        length = np.linalg.norm(p1 - p0)
+        if length < 1e-9:
+            continue
+        u = (p1 - p0) / length
+        barrel_end = p0 + u * min(length, g["stroke"] + 0.5 * g["dead_length"])
+        rod_start = p0 + u * min(length, 0.5 * g["dead_length"])
+        for a, b, radius, rgba in ((p0, barrel_end, 0.5 * g["bore"] + 0.004, barrel_rgba),
+                                   (rod_start, p1, 0.5 * g["rod"], rod_rgba)):
+            if scene.ngeom >= scene.maxgeom:
+                return added
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9),
+                                np.array(rgba, dtype=np.float32))
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
+            scene.ngeom += 1
+            added += 1
+    return added

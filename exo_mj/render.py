@@ -229,7 +229,7 @@ class _StripChart:
         # with a legend column at the far right.
         bottom, top = (0.22, 0.82) if roomy else (0.12, 0.9)
         ax_p = self.fig.add_axes([0.05, bottom, 0.25, top - bottom])
-        ax_f = self.fig.add_axes([0.36, bottom, 0.50 if roomy else 0.62, top - bottom])
+        ax_f = self.fig.add_axes([0.36, bottom, 0.46 if roomy else 0.62, top - bottom])
         for ax in (ax_p, ax_f):
             ax.set_xlim(t[0], t[-1])
             # Tick labels would be unreadable smudges in a thumbnail-sized strip.
@@ -245,7 +245,7 @@ class _StripChart:
             if force is not None:
                 ax_f.plot(t, force / 1e3, color=f"C{i % 10}", lw=0.9, label=cyl.removesuffix("_cyl"))
         if roomy:
-            ax_p.set_title("supply pressure (bar)", fontsize=fs, pad=2)
+            ax_p.set_title("supply pressure (bar); dashed: setpoint", fontsize=fs, pad=2)
             ax_f.set_title("cylinder force (kN); 3-D tendons: red push, blue pull", fontsize=fs, pad=2)
             ax_f.set_xlabel("time (s)", fontsize=fs, labelpad=1)
             if ax_f.lines:
@@ -253,8 +253,10 @@ class _StripChart:
                             frameon=False, handlelength=1.2, columnspacing=0.8, labelspacing=0.2)
 
         self.cursors = [ax.axvline(t[0], color="k", lw=1.0, animated=True) for ax in (ax_p, ax_f)]
-        # Time label lives in figure coordinates so it never shifts the axes.
-        self.label = self.fig.text(0.005, 0.5 * bottom, "", fontsize=fs, animated=True, va="center", visible=roomy)
+        # Time label in figure coordinates, under the legend column, clear of all tick labels.
+        self.label = self.fig.text(
+            0.835, 0.5 * bottom, "", fontsize=fs * 1.2, weight="bold", animated=True, va="center", visible=roomy
+        )
         self.canvas.draw()  # animated artists are skipped here: this is the clean background
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
 

@@ -23,7 +23,8 @@
       </default>
       <default class="collision">
         <!-- only collision geoms touch the floor (floor contype=1): no self-collision -->
-        <geom group="3" mass="0" density="0" conaffinity="1" condim="3" friction="1 0.005 0.0001" rgba="0.9 0.2 0.2 0.4"/>
+        <geom group="3" mass="0" density="0" conaffinity="1" condim="3" friction="1 0.005 0.0001"
+            rgba="0.9 0.2 0.2 0.4"/>
       </default>
       <default class="wearer">
         <geom group="1" material="fabric"/>
@@ -42,7 +43,7 @@
       </default>
       <default class="cyl">
         <!-- drawn as the cylinder: width = barrel radius -->
-        <tendon limited="true" width="0.018" rgba="0.15 0.35 0.8 1"/>
+        <tendon limited="true" width="0.018" rgba="0.8 0.18 0.1 1"/>
       </default>
       <default class="hydraulic">
         <!-- ctrl = cylinder force in N, positive extends; gear 1 on the tendon -->
@@ -53,9 +54,9 @@
 
   <asset>
     <material name="skin" rgba="0.87 0.67 0.53 1"/>
-    <material name="fabric" rgba="0.25 0.33 0.5 1"/>
+    <material name="fabric" rgba="0.33 0.38 0.3 1"/>
     <material name="metal" rgba="0.72 0.74 0.78 1" specular="0.9" shininess="0.8" reflectance="0.1"/>
-    <material name="hydraulic" rgba="0.15 0.35 0.8 1" specular="0.6" shininess="0.6"/>
+    <material name="hydraulic" rgba="0.8 0.18 0.1 1" specular="0.6" shininess="0.6"/>
     <material name="valve" rgba="0.12 0.12 0.12 1" specular="0.5"/>
     <material name="power_pack" rgba="0.85 0.45 0.1 1" specular="0.4"/>
     <material name="payload" rgba="0.55 0.38 0.2 1"/>
@@ -73,6 +74,8 @@
         <!-- Winter trunk 0.497 x 75 kg, COM 0.50 of hip->shoulder -->
         <geom name="trunk" class="wearer" type="ellipsoid" size="0.11 0.16663 0.282" pos="0 0 0.252" mass="37.275"/>
       </body>
+      <geom name="trunk_collision" class="collision" type="capsule" size="0.12" fromto="0 0 0.05 0 0 0.454"/>
+      <geom name="head_collision" class="collision" type="sphere" size="0.105" pos="0.01 0 0.70875"/>
       <body name="head_wearer">
         <!-- Winter head and neck, COM at the ear canal (~0.935 H) -->
         <geom name="head" class="skin" type="sphere" size="0.105" pos="0.01 0 0.70875" mass="6.075"/>
@@ -81,13 +84,16 @@
       <body name="back_frame_exo">
         <!-- Table 1: supporting bracket at back 5.61 kg, components at back 20 kg -->
         <geom name="back_bracket" class="exo_link" size="0.015 0.19663 0.252" pos="-0.14 0 0.252" mass="5.61"/>
-        <geom name="back_components" class="exo_link" size="0.05 0.15 0.12" pos="-0.2 0 0.31248" mass="20" material="valve"/>
+        <geom name="back_components" class="exo_link" size="0.05 0.15 0.12" pos="-0.2 0 0.31248" mass="20"
+            material="valve"/>
         <geom name="hip_frame" class="visual" type="capsule" size="0.02" fromto="-0.14 -0.21356 0 -0.14 0.21356 0"/>
       </body>
       <body name="power_pack_hyd">
         <!-- Table 2: pump 8 kg inside the tank 10 kg, low on the back frame -->
-        <geom name="tank" class="hyd_part" type="box" size="0.07 0.13 0.10" pos="-0.23 0 0.11088" mass="10" material="power_pack"/>
-        <geom name="pump" class="hyd_part" type="cylinder" size="0.05 0.06" pos="-0.23 0 0.11088" mass="8" material="valve"/>
+        <geom name="tank" class="hyd_part" type="box" size="0.07 0.13 0.10" pos="-0.23 0 0.11088" mass="10"
+            material="power_pack"/>
+        <geom name="pump" class="hyd_part" type="cylinder" size="0.05 0.06" pos="-0.23 0 0.11088" mass="8"
+            material="valve"/>
       </body>
       <!-- left leg -->
       <site name="left_hip_cyl_rod" class="cyl_mount" pos="0.02858 0.21356 0.12682"/>
@@ -95,7 +101,8 @@
         <!-- Table 2: half the hip cylinder (1.03 kg), lumped at the rod eye -->
         <geom name="left_hip_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.03" material="metal"/>
       </body>
-      <geom name="left_hip_lever" class="visual" type="capsule" size="0.012" fromto="0 0.16356 0 0.02858 0.21356 0.12682"/>
+      <geom name="left_hip_lever" class="visual" type="capsule" size="0.012"
+          fromto="0 0.16356 0 0.02858 0.21356 0.12682"/>
       <body name="left_thigh" pos="0 0.08356 0">
         <joint name="left_hip" axis="0 -1 0" range="-0.34907 2.18166"/>
         <body name="left_thigh_wearer">
@@ -105,58 +112,71 @@
           <!-- Table 1: link hip-knee 4.67 kg, lateral bar -->
           <geom name="left_thigh_bar" class="exo_link" size="0.02 0.01 0.21438" pos="0 0.09 -0.21438" mass="4.67"/>
         </body>
+        <geom name="left_thigh_collision" class="collision" type="capsule" size="0.06" fromto="0 0 -0.1 0 0 -0.42875"/>
         <geom name="left_hip_disc" class="visual" type="capsule" size="0.035" fromto="0 0.07 0 0 0.14 0"/>
         <site name="left_hip_cyl_base" class="cyl_mount" pos="0.07727 0.13 -0.43824"/>
         <body name="left_hip_cyl_barrel_hyd" pos="0.07727 0.13 -0.43824">
           <!-- Table 2: half the hip cylinder (1.03 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="left_hip_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.03"/>
-          <geom name="left_hip_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64" material="valve"/>
+          <geom name="left_hip_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <site name="left_knee_cyl_base" class="cyl_mount" pos="-0.05058 0.13 -0.01684"/>
         <body name="left_knee_cyl_barrel_hyd" pos="-0.05058 0.13 -0.01684">
           <!-- Table 2: half the knee cylinder (1.01 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="left_knee_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.01"/>
-          <geom name="left_knee_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64" material="valve"/>
+          <geom name="left_knee_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <body name="left_shank" pos="0 0 -0.42875">
           <joint name="left_knee" axis="0 1 0" range="-0.05236 2.35619"/>
           <body name="left_shank_wearer">
-            <geom name="left_shank" class="wearer" type="capsule" size="0.05" fromto="0 0 -0.05 0 0 -0.32281" mass="3.4875"/>
+            <geom name="left_shank" class="wearer" type="capsule" size="0.05" fromto="0 0 -0.05 0 0 -0.32281"
+                mass="3.4875"/>
           </body>
           <body name="left_shank_exo">
             <!-- Table 1: link knee-ankle ("calf") 4.39 kg -->
             <geom name="left_shank_bar" class="exo_link" size="0.02 0.01 0.21525" pos="0 0.09 -0.21525" mass="4.39"/>
           </body>
+          <geom name="left_shank_collision" class="collision" type="capsule" size="0.05" fromto="0 0 0 0 0 -0.3505"/>
           <geom name="left_knee_disc" class="visual" type="capsule" size="0.035" fromto="0 0.06 0 0 0.14 0"/>
-          <geom name="left_knee_lever" class="visual" type="capsule" size="0.012" fromto="0 0.13 0 -0.08483 0.13 -0.11137"/>
+          <geom name="left_knee_lever" class="visual" type="capsule" size="0.012"
+              fromto="0 0.13 0 -0.08483 0.13 -0.11137"/>
           <site name="left_knee_cyl_rod" class="cyl_mount" pos="-0.08483 0.13 -0.11137"/>
           <body name="left_knee_cyl_rod_hyd" pos="-0.08483 0.13 -0.11137">
             <!-- Table 2: half the knee cylinder (1.01 kg), lumped at the rod eye -->
-            <geom name="left_knee_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.01" material="metal"/>
+            <geom name="left_knee_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.01"
+                material="metal"/>
           </body>
           <site name="left_ankle_cyl_base" class="cyl_mount" pos="-0.03473 0.11 -0.14762"/>
           <body name="left_ankle_cyl_barrel_hyd" pos="-0.03473 0.11 -0.14762">
             <!-- Table 2: half the ankle cylinder (0.855 kg) + servo valve and manifold, lumped at the barrel mount -->
             <geom name="left_ankle_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="0.855"/>
-            <geom name="left_ankle_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64" material="valve"/>
+            <geom name="left_ankle_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64"
+                material="valve"/>
           </body>
           <body name="left_foot" pos="0 0 -0.4305">
             <joint name="left_ankle" axis="0 -1 0" range="-0.69813 0.43633"/>
             <body name="left_foot_wearer">
-              <geom name="left_foot" class="wearer" type="box" size="0.133 0.04813 0.03413" pos="0.0665 0 -0.03413" mass="1.0875" material="fabric"/>
+              <geom name="left_foot" class="wearer" type="box" size="0.133 0.04813 0.03413" pos="0.0665 0 -0.03413"
+                  mass="1.0875" material="fabric"/>
             </body>
             <body name="left_foot_exo">
               <!-- Table 1: foot 2.5 kg, as the sole plate (12 mm) -->
-              <geom name="left_sole_plate" class="exo_link" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425" mass="2.5"/>
+              <geom name="left_sole_plate" class="exo_link" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425"
+                  mass="2.5"/>
             </body>
-            <geom name="left_foot_collision" class="collision" type="box" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425"/>
+            <geom name="left_foot_collision" class="collision" type="box" size="0.143 0.05813 0.006"
+                pos="0.0665 0 -0.07425"/>
             <site name="left_foot_sole" pos="0.0665 0 -0.08025"/>
             <geom name="left_ankle_disc" class="visual" type="capsule" size="0.03" fromto="0 0.055 0 0 0.12 0"/>
-            <geom name="left_heel_spur" class="visual" type="capsule" size="0.012" fromto="0 0.11 0 -0.12981 0.11 0.00697"/>
+            <geom name="left_heel_spur" class="visual" type="capsule" size="0.012"
+                fromto="0 0.11 0 -0.12981 0.11 0.00697"/>
             <site name="left_ankle_cyl_rod" class="cyl_mount" pos="-0.12981 0.11 0.00697"/>
             <body name="left_ankle_cyl_rod_hyd" pos="-0.12981 0.11 0.00697">
               <!-- Table 2: half the ankle cylinder (0.855 kg), lumped at the rod eye -->
-              <geom name="left_ankle_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.855" material="metal"/>
+              <geom name="left_ankle_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.855"
+                  material="metal"/>
             </body>
           </body>
         </body>
@@ -167,7 +187,8 @@
         <!-- Table 2: half the hip cylinder (1.03 kg), lumped at the rod eye -->
         <geom name="right_hip_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.03" material="metal"/>
       </body>
-      <geom name="right_hip_lever" class="visual" type="capsule" size="0.012" fromto="0 -0.16356 0 0.02858 -0.21356 0.12682"/>
+      <geom name="right_hip_lever" class="visual" type="capsule" size="0.012"
+          fromto="0 -0.16356 0 0.02858 -0.21356 0.12682"/>
       <body name="right_thigh" pos="0 -0.08356 0">
         <joint name="right_hip" axis="0 -1 0" range="-0.34907 2.18166"/>
         <body name="right_thigh_wearer">
@@ -177,58 +198,71 @@
           <!-- Table 1: link hip-knee 4.67 kg, lateral bar -->
           <geom name="right_thigh_bar" class="exo_link" size="0.02 0.01 0.21438" pos="0 -0.09 -0.21438" mass="4.67"/>
         </body>
+        <geom name="right_thigh_collision" class="collision" type="capsule" size="0.06" fromto="0 0 -0.1 0 0 -0.42875"/>
         <geom name="right_hip_disc" class="visual" type="capsule" size="0.035" fromto="0 -0.07 0 0 -0.14 0"/>
         <site name="right_hip_cyl_base" class="cyl_mount" pos="0.07727 -0.13 -0.43824"/>
         <body name="right_hip_cyl_barrel_hyd" pos="0.07727 -0.13 -0.43824">
           <!-- Table 2: half the hip cylinder (1.03 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="right_hip_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.03"/>
-          <geom name="right_hip_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64" material="valve"/>
+          <geom name="right_hip_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <site name="right_knee_cyl_base" class="cyl_mount" pos="-0.05058 -0.13 -0.01684"/>
         <body name="right_knee_cyl_barrel_hyd" pos="-0.05058 -0.13 -0.01684">
           <!-- Table 2: half the knee cylinder (1.01 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="right_knee_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.01"/>
-          <geom name="right_knee_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64" material="valve"/>
+          <geom name="right_knee_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <body name="right_shank" pos="0 0 -0.42875">
           <joint name="right_knee" axis="0 1 0" range="-0.05236 2.35619"/>
           <body name="right_shank_wearer">
-            <geom name="right_shank" class="wearer" type="capsule" size="0.05" fromto="0 0 -0.05 0 0 -0.32281" mass="3.4875"/>
+            <geom name="right_shank" class="wearer" type="capsule" size="0.05" fromto="0 0 -0.05 0 0 -0.32281"
+                mass="3.4875"/>
           </body>
           <body name="right_shank_exo">
             <!-- Table 1: link knee-ankle ("calf") 4.39 kg -->
             <geom name="right_shank_bar" class="exo_link" size="0.02 0.01 0.21525" pos="0 -0.09 -0.21525" mass="4.39"/>
           </body>
+          <geom name="right_shank_collision" class="collision" type="capsule" size="0.05" fromto="0 0 0 0 0 -0.3505"/>
           <geom name="right_knee_disc" class="visual" type="capsule" size="0.035" fromto="0 -0.06 0 0 -0.14 0"/>
-          <geom name="right_knee_lever" class="visual" type="capsule" size="0.012" fromto="0 -0.13 0 -0.08483 -0.13 -0.11137"/>
+          <geom name="right_knee_lever" class="visual" type="capsule" size="0.012"
+              fromto="0 -0.13 0 -0.08483 -0.13 -0.11137"/>
           <site name="right_knee_cyl_rod" class="cyl_mount" pos="-0.08483 -0.13 -0.11137"/>
           <body name="right_knee_cyl_rod_hyd" pos="-0.08483 -0.13 -0.11137">
             <!-- Table 2: half the knee cylinder (1.01 kg), lumped at the rod eye -->
-            <geom name="right_knee_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.01" material="metal"/>
+            <geom name="right_knee_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.01"
+                material="metal"/>
           </body>
           <site name="right_ankle_cyl_base" class="cyl_mount" pos="-0.03473 -0.11 -0.14762"/>
           <body name="right_ankle_cyl_barrel_hyd" pos="-0.03473 -0.11 -0.14762">
             <!-- Table 2: half the ankle cylinder (0.855 kg) + servo valve and manifold, lumped at the barrel mount -->
             <geom name="right_ankle_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="0.855"/>
-            <geom name="right_ankle_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64" material="valve"/>
+            <geom name="right_ankle_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0"
+                mass="2.64" material="valve"/>
           </body>
           <body name="right_foot" pos="0 0 -0.4305">
             <joint name="right_ankle" axis="0 -1 0" range="-0.69813 0.43633"/>
             <body name="right_foot_wearer">
-              <geom name="right_foot" class="wearer" type="box" size="0.133 0.04813 0.03413" pos="0.0665 0 -0.03413" mass="1.0875" material="fabric"/>
+              <geom name="right_foot" class="wearer" type="box" size="0.133 0.04813 0.03413" pos="0.0665 0 -0.03413"
+                  mass="1.0875" material="fabric"/>
             </body>
             <body name="right_foot_exo">
               <!-- Table 1: foot 2.5 kg, as the sole plate (12 mm) -->
-              <geom name="right_sole_plate" class="exo_link" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425" mass="2.5"/>
+              <geom name="right_sole_plate" class="exo_link" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425"
+                  mass="2.5"/>
             </body>
-            <geom name="right_foot_collision" class="collision" type="box" size="0.143 0.05813 0.006" pos="0.0665 0 -0.07425"/>
+            <geom name="right_foot_collision" class="collision" type="box" size="0.143 0.05813 0.006"
+                pos="0.0665 0 -0.07425"/>
             <site name="right_foot_sole" pos="0.0665 0 -0.08025"/>
             <geom name="right_ankle_disc" class="visual" type="capsule" size="0.03" fromto="0 -0.055 0 0 -0.12 0"/>
-            <geom name="right_heel_spur" class="visual" type="capsule" size="0.012" fromto="0 -0.11 0 -0.12981 -0.11 0.00697"/>
+            <geom name="right_heel_spur" class="visual" type="capsule" size="0.012"
+                fromto="0 -0.11 0 -0.12981 -0.11 0.00697"/>
             <site name="right_ankle_cyl_rod" class="cyl_mount" pos="-0.12981 -0.11 0.00697"/>
             <body name="right_ankle_cyl_rod_hyd" pos="-0.12981 -0.11 0.00697">
               <!-- Table 2: half the ankle cylinder (0.855 kg), lumped at the rod eye -->
-              <geom name="right_ankle_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.855" material="metal"/>
+              <geom name="right_ankle_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.855"
+                  material="metal"/>
             </body>
           </body>
         </body>
@@ -238,45 +272,55 @@
       <body name="left_shoulder_cyl_barrel_hyd" pos="-0.05817 0.32663 0.17409">
         <!-- Table 2: half the shoulder cylinder (0.955 kg) + servo valve and manifold, lumped at the barrel mount -->
         <geom name="left_shoulder_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="0.955"/>
-        <geom name="left_shoulder_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64" material="valve"/>
+        <geom name="left_shoulder_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64"
+            material="valve"/>
       </body>
       <body name="left_upper_arm" pos="0 0.22663 0.504">
         <joint name="left_shoulder" axis="0 -1 0" range="-0.87266 2.96706"/>
         <body name="left_upper_arm_wearer">
-          <geom name="left_upper_arm" class="wearer" type="capsule" size="0.045" fromto="0 0 -0.045 0 0 -0.23884" mass="2.1"/>
+          <geom name="left_upper_arm" class="wearer" type="capsule" size="0.045" fromto="0 0 -0.045 0 0 -0.23884"
+              mass="2.1"/>
         </body>
         <body name="left_upper_arm_exo">
           <!-- Table 1: link shoulder-elbow 4.29 kg -->
-          <geom name="left_upper_arm_bar" class="exo_link" size="0.018 0.01 0.16275" pos="0 0.065 -0.16275" mass="4.29"/>
+          <geom name="left_upper_arm_bar" class="exo_link" size="0.018 0.01 0.16275" pos="0 0.065 -0.16275"
+              mass="4.29"/>
         </body>
         <geom name="left_shoulder_disc" class="visual" type="capsule" size="0.035" fromto="0 0.04 0 0 0.11 0"/>
-        <geom name="left_shoulder_lever" class="visual" type="capsule" size="0.01" fromto="0 0.1 0 0.05033 0.1 -0.06219"/>
+        <geom name="left_shoulder_lever" class="visual" type="capsule" size="0.01"
+            fromto="0 0.1 0 0.05033 0.1 -0.06219"/>
         <site name="left_shoulder_cyl_rod" class="cyl_mount" pos="0.05033 0.1 -0.06219"/>
         <body name="left_shoulder_cyl_rod_hyd" pos="0.05033 0.1 -0.06219">
           <!-- Table 2: half the shoulder cylinder (0.955 kg), lumped at the rod eye -->
-          <geom name="left_shoulder_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.955" material="metal"/>
+          <geom name="left_shoulder_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.955"
+              material="metal"/>
         </body>
         <site name="left_elbow_cyl_base" class="cyl_mount" pos="-0.03656 0.09 -0.02774"/>
         <body name="left_elbow_cyl_barrel_hyd" pos="-0.03656 0.09 -0.02774">
           <!-- Table 2: half the elbow cylinder (1.066 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="left_elbow_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.066"/>
-          <geom name="left_elbow_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64" material="valve"/>
+          <geom name="left_elbow_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <body name="left_forearm" pos="0 0 -0.3255">
           <joint name="left_elbow" axis="0 -1 0" range="-0.05236 2.53073"/>
           <body name="left_forearm_wearer">
-            <geom name="left_forearm" class="skin" type="capsule" size="0.035" fromto="0 0 -0.035 0 0 -0.18473" mass="1.2"/>
+            <geom name="left_forearm" class="skin" type="capsule" size="0.035" fromto="0 0 -0.035 0 0 -0.18473"
+                mass="1.2"/>
           </body>
           <body name="left_forearm_exo">
             <!-- Table 1: link elbow-wrist 2.16 kg -->
-            <geom name="left_forearm_bar" class="exo_link" size="0.015 0.008 0.12775" pos="0 0.055 -0.12775" mass="2.16"/>
+            <geom name="left_forearm_bar" class="exo_link" size="0.015 0.008 0.12775" pos="0 0.055 -0.12775"
+                mass="2.16"/>
           </body>
           <geom name="left_elbow_disc" class="visual" type="capsule" size="0.03" fromto="0 0.03 0 0 0.1 0"/>
-          <geom name="left_olecranon_lever" class="visual" type="capsule" size="0.01" fromto="0 0.09 0 -0.06517 0.09 0.0464"/>
+          <geom name="left_olecranon_lever" class="visual" type="capsule" size="0.01"
+              fromto="0 0.09 0 -0.06517 0.09 0.0464"/>
           <site name="left_elbow_cyl_rod" class="cyl_mount" pos="-0.06517 0.09 0.0464"/>
           <body name="left_elbow_cyl_rod_hyd" pos="-0.06517 0.09 0.0464">
             <!-- Table 2: half the elbow cylinder (1.066 kg), lumped at the rod eye -->
-            <geom name="left_elbow_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.066" material="metal"/>
+            <geom name="left_elbow_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.066"
+                material="metal"/>
           </body>
           <body name="left_hand" pos="0 0 -0.2555">
             <!-- no wrist DOF: the hand is rigid on the forearm (the 3 kg wrist actuator is left out) -->
@@ -300,45 +344,55 @@
       <body name="right_shoulder_cyl_barrel_hyd" pos="-0.05817 -0.32663 0.17409">
         <!-- Table 2: half the shoulder cylinder (0.955 kg) + servo valve and manifold, lumped at the barrel mount -->
         <geom name="right_shoulder_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="0.955"/>
-        <geom name="right_shoulder_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64" material="valve"/>
+        <geom name="right_shoulder_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64"
+            material="valve"/>
       </body>
       <body name="right_upper_arm" pos="0 -0.22663 0.504">
         <joint name="right_shoulder" axis="0 -1 0" range="-0.87266 2.96706"/>
         <body name="right_upper_arm_wearer">
-          <geom name="right_upper_arm" class="wearer" type="capsule" size="0.045" fromto="0 0 -0.045 0 0 -0.23884" mass="2.1"/>
+          <geom name="right_upper_arm" class="wearer" type="capsule" size="0.045" fromto="0 0 -0.045 0 0 -0.23884"
+              mass="2.1"/>
         </body>
         <body name="right_upper_arm_exo">
           <!-- Table 1: link shoulder-elbow 4.29 kg -->
-          <geom name="right_upper_arm_bar" class="exo_link" size="0.018 0.01 0.16275" pos="0 -0.065 -0.16275" mass="4.29"/>
+          <geom name="right_upper_arm_bar" class="exo_link" size="0.018 0.01 0.16275" pos="0 -0.065 -0.16275"
+              mass="4.29"/>
         </body>
         <geom name="right_shoulder_disc" class="visual" type="capsule" size="0.035" fromto="0 -0.04 0 0 -0.11 0"/>
-        <geom name="right_shoulder_lever" class="visual" type="capsule" size="0.01" fromto="0 -0.1 0 0.05033 -0.1 -0.06219"/>
+        <geom name="right_shoulder_lever" class="visual" type="capsule" size="0.01"
+            fromto="0 -0.1 0 0.05033 -0.1 -0.06219"/>
         <site name="right_shoulder_cyl_rod" class="cyl_mount" pos="0.05033 -0.1 -0.06219"/>
         <body name="right_shoulder_cyl_rod_hyd" pos="0.05033 -0.1 -0.06219">
           <!-- Table 2: half the shoulder cylinder (0.955 kg), lumped at the rod eye -->
-          <geom name="right_shoulder_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.955" material="metal"/>
+          <geom name="right_shoulder_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="0.955"
+              material="metal"/>
         </body>
         <site name="right_elbow_cyl_base" class="cyl_mount" pos="-0.03656 -0.09 -0.02774"/>
         <body name="right_elbow_cyl_barrel_hyd" pos="-0.03656 -0.09 -0.02774">
           <!-- Table 2: half the elbow cylinder (1.066 kg) + servo valve and manifold, lumped at the barrel mount -->
           <geom name="right_elbow_cyl_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="1.066"/>
-          <geom name="right_elbow_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64" material="valve"/>
+          <geom name="right_elbow_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" pos="0 -0.05 0" mass="2.64"
+              material="valve"/>
         </body>
         <body name="right_forearm" pos="0 0 -0.3255">
           <joint name="right_elbow" axis="0 -1 0" range="-0.05236 2.53073"/>
           <body name="right_forearm_wearer">
-            <geom name="right_forearm" class="skin" type="capsule" size="0.035" fromto="0 0 -0.035 0 0 -0.18473" mass="1.2"/>
+            <geom name="right_forearm" class="skin" type="capsule" size="0.035" fromto="0 0 -0.035 0 0 -0.18473"
+                mass="1.2"/>
           </body>
           <body name="right_forearm_exo">
             <!-- Table 1: link elbow-wrist 2.16 kg -->
-            <geom name="right_forearm_bar" class="exo_link" size="0.015 0.008 0.12775" pos="0 -0.055 -0.12775" mass="2.16"/>
+            <geom name="right_forearm_bar" class="exo_link" size="0.015 0.008 0.12775" pos="0 -0.055 -0.12775"
+                mass="2.16"/>
           </body>
           <geom name="right_elbow_disc" class="visual" type="capsule" size="0.03" fromto="0 -0.03 0 0 -0.1 0"/>
-          <geom name="right_olecranon_lever" class="visual" type="capsule" size="0.01" fromto="0 -0.09 0 -0.06517 -0.09 0.0464"/>
+          <geom name="right_olecranon_lever" class="visual" type="capsule" size="0.01"
+              fromto="0 -0.09 0 -0.06517 -0.09 0.0464"/>
           <site name="right_elbow_cyl_rod" class="cyl_mount" pos="-0.06517 -0.09 0.0464"/>
           <body name="right_elbow_cyl_rod_hyd" pos="-0.06517 -0.09 0.0464">
             <!-- Table 2: half the elbow cylinder (1.066 kg), lumped at the rod eye -->
-            <geom name="right_elbow_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.066" material="metal"/>
+            <geom name="right_elbow_cyl_rod_end" class="hyd_part" type="sphere" size="0.018" mass="1.066"
+                material="metal"/>
           </body>
           <body name="right_hand" pos="0 0 -0.2555">
             <!-- no wrist DOF: the hand is rigid on the forearm (the 3 kg wrist actuator is left out) -->
@@ -361,7 +415,7 @@
   </worldbody>
 
   <tendon>
-    <!-- hip: bore 32 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
+    <!-- hip: bore 25 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
     <spatial name="left_hip_cyl" class="cyl" range="0.34 0.58">
       <site site="left_hip_cyl_base"/>
       <site site="left_hip_cyl_rod"/>
@@ -376,7 +430,7 @@
       <site site="left_ankle_cyl_base"/>
       <site site="left_ankle_cyl_rod"/>
     </spatial>
-    <!-- hip: bore 32 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
+    <!-- hip: bore 25 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
     <spatial name="right_hip_cyl" class="cyl" range="0.34 0.58">
       <site site="right_hip_cyl_base"/>
       <site site="right_hip_cyl_rod"/>
@@ -391,7 +445,7 @@
       <site site="right_ankle_cyl_base"/>
       <site site="right_ankle_cyl_rod"/>
     </spatial>
-    <!-- shoulder: bore 32 mm, stroke 0.16 m; range = [stroke + dead length, + stroke] -->
+    <!-- shoulder: bore 25 mm, stroke 0.16 m; range = [stroke + dead length, + stroke] -->
     <spatial name="left_shoulder_cyl" class="cyl" range="0.25 0.41">
       <site site="left_shoulder_cyl_base"/>
       <site site="left_shoulder_cyl_rod"/>
@@ -401,7 +455,7 @@
       <site site="left_elbow_cyl_base"/>
       <site site="left_elbow_cyl_rod"/>
     </spatial>
-    <!-- shoulder: bore 32 mm, stroke 0.16 m; range = [stroke + dead length, + stroke] -->
+    <!-- shoulder: bore 25 mm, stroke 0.16 m; range = [stroke + dead length, + stroke] -->
     <spatial name="right_shoulder_cyl" class="cyl" range="0.25 0.41">
       <site site="right_shoulder_cyl_base"/>
       <site site="right_shoulder_cyl_rod"/>
@@ -415,15 +469,16 @@
 
   <actuator>
     <!-- drive order = exo_mj.constants.CYLINDERS; ctrlrange = +-pi/4 bore^2 x 210 bar (cap side) -->
-    <motor name="left_hip_cyl" class="hydraulic" tendon="left_hip_cyl" ctrlrange="-16889.20211 16889.20211"/>
+    <motor name="left_hip_cyl" class="hydraulic" tendon="left_hip_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="left_knee_cyl" class="hydraulic" tendon="left_knee_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="left_ankle_cyl" class="hydraulic" tendon="left_ankle_cyl" ctrlrange="-10308.35089 10308.35089"/>
-    <motor name="right_hip_cyl" class="hydraulic" tendon="right_hip_cyl" ctrlrange="-16889.20211 16889.20211"/>
+    <motor name="right_hip_cyl" class="hydraulic" tendon="right_hip_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="right_knee_cyl" class="hydraulic" tendon="right_knee_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="right_ankle_cyl" class="hydraulic" tendon="right_ankle_cyl" ctrlrange="-10308.35089 10308.35089"/>
-    <motor name="left_shoulder_cyl" class="hydraulic" tendon="left_shoulder_cyl" ctrlrange="-16889.20211 16889.20211"/>
+    <motor name="left_shoulder_cyl" class="hydraulic" tendon="left_shoulder_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="left_elbow_cyl" class="hydraulic" tendon="left_elbow_cyl" ctrlrange="-6597.34457 6597.34457"/>
-    <motor name="right_shoulder_cyl" class="hydraulic" tendon="right_shoulder_cyl" ctrlrange="-16889.20211 16889.20211"/>
+    <motor name="right_shoulder_cyl" class="hydraulic" tendon="right_shoulder_cyl"
+        ctrlrange="-10308.35089 10308.35089"/>
     <motor name="right_elbow_cyl" class="hydraulic" tendon="right_elbow_cyl" ctrlrange="-6597.34457 6597.34457"/>
   </actuator>
 
@@ -463,6 +518,7 @@
   <keyframe>
     <key name="squat" qpos="-0.42875 -0.41675 0.5236 2.0944 1.5708 0 2.0944 1.5708 0 0 0 0 0"/>
     <key name="standing" qpos="0 0.012 0 0 0 0 0 0 0 0 0 0 0"/>
-    <key name="walk_start" qpos="-0.06039 0.02133 0 0.43633 0.05236 0 -0.17453 0.17453 0.13963 -0.2618 0.34907 0.2618 0.43633"/>
+    <key name="walk_start"
+        qpos="0.07826 0.0017 0.1715 0.43633 0.05236 0 -0.17453 0.17453 0.13963 -0.2618 0.34907 0.2618 0.43633"/>
   </keyframe>
 </mujoco>

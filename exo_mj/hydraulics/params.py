@@ -163,12 +163,14 @@ def _cyl(bore, rod, stroke, dead_length, coulomb, viscous, source):
 
 
 # hydraulics-data.md §4.2 bores (ISO 3320) and friction scaled by seal diameter; strokes sized to the body model's
-# lever arms (Table 3) and joint ranges, see models/README.md.
+# lever arms (Table 3) and joint ranges, see models/README.md. With Table 3's lever arms (2-2.5x those of §4.2) the
+# strokes are long, so hip and shoulder use §4.2's 25/12 alternative: the 32/16 bores would need ~55 l/min at the
+# peak of the body-driven stand-up, twice what one A10VSO 18 delivers.
 CYLINDER_DEFAULTS = {
     "knee": _cyl(0.025, 0.012, 0.22, 0.10, 150.0, 1000.0, "§4.2 knee 25/12"),
-    "hip": _cyl(0.032, 0.016, 0.24, 0.10, 200.0, 1400.0, "§4.2 hip 32/16"),
+    "hip": _cyl(0.025, 0.012, 0.24, 0.10, 150.0, 1000.0, "§4.2 hip alternative 25/12 (82 / 107 bar at 4.04 kN)"),
     "ankle": _cyl(0.025, 0.012, 0.14, 0.09, 150.0, 1000.0, "§4.2 ankle 25/12"),
-    "shoulder": _cyl(0.032, 0.016, 0.16, 0.09, 200.0, 1400.0, "§4.2 shoulder 32/16"),
+    "shoulder": _cyl(0.025, 0.012, 0.16, 0.09, 150.0, 1000.0, "25/12: 86 / 112 bar at the paper's 4.23 kN"),
     "elbow": _cyl(0.020, 0.010, 0.15, 0.09, 100.0, 700.0, "§4.2 elbow 20/10"),
 }
 
@@ -220,7 +222,8 @@ class Pump:
     """Variable-displacement axial-piston pump with pressure regulator (Rexroth A10VSO 18 DR), paper (4.1)-(4.6)."""
 
     displacement: float = _pos(18e-6, "m^3/rev", "Rexroth RD 92711, A10VSO 18 (R H)", "q_n at gamma_max", hi=1e-3)
-    shaft_speed: float = _pos(1500 * 2 * math.pi / 60, "rad/s", "hydraulics-data.md §2.3: 1500 rpm, 4-pole motor (D)",
+    shaft_speed: float = _pos(3000 * 2 * math.pi / 60, "rad/s", "hydraulics-data.md §2.3-2.4: 1500 rpm gives 27 l/min, "
+                              "short of the ~45 l/min peak of the stand-up; 3000 rpm (<= 3300 rpm max, RD 92711) (D)",
                               "omega_n", hi=1000.0)
     leakage: float = _nonneg(1e-12, "m^3/(s Pa)", "Hopsan pressure-controlled pump C_lp (V)",
                              "internal leakage; delivered flow = geometric - leakage*p", hi=1e-9)

@@ -1,0 +1,215 @@
+"""The one place where the MuJoCo body and the hydraulics meet.
+
+Each body step of length dt:
+
+1. read the cylinder lengths and velocities from the tendons (after ``mj_forward``);
+2. ``mobility`` coupling (default): measure the constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) of the
+   body by finite differences of MuJoCo's forward dynamics (contacts, limits and the wearer's balance spring
+   included), and the tendon accelerations a_0 at the force applied now; inside the hydraulic sub-steps the rods are
+   then local states with L'' = a_0 + A (F - F_0), so the stiff oil springs are integrated by the hydraulic RK4,
+   not by the body step (numerics-and-speed.md §3.6). ``explicit`` coupling holds the rod velocity over the step
+   instead; it is stable only for omega_h dt << 1.
+3. advance all hydraulic states through their sub-steps in one compiled call;
+4. apply the impulse-averaged cylinder forces through the tendon actuators and take one ``mj_step``.
+
+The wearer's own balancing is a soft spring-damper on the pelvis dofs toward the reference pelvis path; its force is
+recorded as "balance assistance".
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from exo_mj import body
+from exo_mj import constants as C
+from exo_mj.errors import SimulationDiverged
+from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.equilibrium import solve_equilibrium
+from exo_mj.hydraulics.network import HydraulicSystem
+
+FD_FORCE = 50.0  # N, finite-difference probe of the mobility (well inside the linear range of the contacts)
+
+
+class CoupledSimulation:
+    """MuJoCo body + hydraulic network.
+
+    Args:
+        model: MjModel of the scene (its timestep is replaced by ``dt``).
+        params: HydraulicParams. reference: :class:`exo_mj.motion.Reference` on the body time grid.
+        dt: body timestep (s). h: hydraulic sub-step (s). fidelity: "full" or "reduced".
+        coupling: "mobility" or "explicit". balance_k, balance_c: (3,) pelvis spring / damper (x, z, pitch).
+    """
+
+    def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
+                 balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None):
+        self.model = model
+        model.opt.timestep = dt
+        self.data = mujoco.MjData(model)
+        self.dt = dt
+        self.h = h
+        self.coupling = coupling
+        self.ref = reference
+        self.ten = body.cylinder_ids(model)
+        self.act = np.array([model.actuator(n).id for n in C.CYLINDERS])
+        if not np.array_equal(self.act, np.arange(10)):
+            raise ValueError("actuators must be in drive order (constants.CYLINDERS)")
+        self.hs = HydraulicSystem(params, drive_types=[C.CYLINDER_TYPE[n] for n in C.CYLINDERS],
+                                  drive_names=C.CYLINDERS, fidelity=fidelity)
+        if pressure_setpoint is not None:
+            self.hs.set_pressure_setpoint(pressure_setpoint)
+        # MuJoCo's tendon limits are the end stops in the coupled mode
+        self.hs.D[:, M.D_KSTOP] = 0.0
+        self.hs.D[:, M.D_BSTOP] = 0.0
+        self.l_min = np.array([c.retracted_length for c in self.hs.cylinders])
+        self.root_dofs = np.array([model.jnt_dofadr[model.joint(n).id] for n in C.ROOT_JOINTS])
+        self.root_qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in C.ROOT_JOINTS])
+        self.joint_dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in C.JOINTS])
+        self.joint_qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in C.JOINTS])
+        self.kb = np.asarray(balance_k, float)
+        self.cb = np.asarray(balance_c, float)
+        self.force = np.zeros(10)
+        self.balance = np.zeros(3)
+        self._jac = np.zeros((model.ntendon, model.nv))
+        self._jac_prev = None
+        self.A = np.zeros((10, 10))
+        self.ctrl_lo = model.actuator_ctrlrange[self.act, 0].copy()
+        self.ctrl_hi = model.actuator_ctrlrange[self.act, 1].copy()
+        self.ctrl_clips = 0
+        self.time = 0.0  # reference time (s); negative during settling
+
+    # ------------------------------------------------------------------ setup
+    def start(self, settle_time=0.0):
+        """Place the body at the reference start, solve the hydraulic equilibrium, settle at rest."""
+        d, m = self.data, self.model
+        q0, l0 = self.ref.at(0.0)
+        d.qpos[:] = q0
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        tau = body.static_joint_torques(m, qpos=q0)
+        arms = body.moment_arms(m, d)
+        loads = np.array([tau[C.CYLINDER_JOINT[n]] for n in C.CYLINDERS]) / arms
+        loads = np.clip(loads, 0.8 * self.ctrl_lo, 0.8 * self.ctrl_hi)
+        hs = self.hs
+        hs.block_rods()
+        z = d.ten_length[self.ten] - self.l_min
+        i_d = solve_equilibrium(hs, z, loads)
+        hs.U[:, M.U_L0] = 0.0  # the body is the load from now on
+        # the amplifier's null bias holds the static load with zero position error (a servo null adjustment)
+        hs.set_closed_loop(bias_current=i_d)
+        hs.set_reference(z)
+        self.force[:] = loads
+        d.ctrl[self.act] = loads
+        hs.reset_ledger()
+        self.time = -settle_time
+        while self.time < -1e-12:
+            self.step(settle=True)
+        hs.reset_ledger()
+        hs.clamps[:] = 0
+        self.time = 0.0
+
+    # ------------------------------------------------------------------ one body step
+    def _balance_force(self, t):
+        d = self.data
+        q_ref, _ = self.ref.at(max(t, 0.0))
+        q_ref2, _ = self.ref.at(max(t, 0.0) + self.dt)
+        qd_ref = (q_ref2 - q_ref) / self.dt
+        e = q_ref[self.root_qadr] - d.qpos[self.root_qadr]
+        ed = qd_ref[self.root_qadr] - d.qvel[self.root_dofs]
+        return self.kb * e + self.cb * ed
+
+    def _mobility(self):
+        """Constrained tendon-space mobility A (10x10) and tendon accelerations a0 at the applied force."""
+        m, d = self.model, self.data
+        mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        J = self._jac[self.ten]
+        if self._jac_prev is None:
+            jdot_qdot = np.zeros(10)
+        else:
+            jdot_qdot = (J - self._jac_prev) @ d.qvel / self.dt
+        self._jac_prev = J.copy()
+        qacc0 = d.qacc.copy()
+        a0 = J @ qacc0 + jdot_qdot
+        if self.coupling == "mobility":
+            base = d.ctrl.copy()
+            for j in range(10):
+                d.ctrl[self.act[j]] = base[self.act[j]] + FD_FORCE
+                mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
+                self.A[:, j] = J @ (d.qacc - qacc0) / FD_FORCE
+                d.ctrl[self.act[j]] = base[self.act[j]]
+        return a0
+
+    def step(self, settle=False):
+        """Advance body and hydraulics by one body step."""
+        m, d, hs = self.model, self.data, self.hs
+        t = self.time
+        self.balance[:] = self._balance_force(t)
+        d.qfrc_applied[:] = 0.0
+        d.qfrc_applied[self.root_dofs] = self.balance
+        mujoco.mj_forward(m, d)
+        length = d.ten_length[self.ten]
+        vel = d.ten_velocity[self.ten]
+        a0 = self._mobility()
+        z = length - self.l_min
+        for i in range(10):
+            b = M.NPUMP + M.NDRV * i
+            hs.y[b + M.Z] = z[i]
+            hs.y[b + M.V] = vel[i]
+        if self.coupling == "mobility":
+            hs.A[:, :] = self.A
+            hs.U[:, M.U_ABIAS] = a0 - self.A @ self.force
+        else:
+            hs.A[:, :] = 0.0
+            hs.U[:, M.U_ABIAS] = 0.0
+        # reference: cylinder lengths -> rod positions, linear over the step
+        tr = max(t, 0.0)
+        _, l_ref = self.ref.at(tr)
+        _, l_ref2 = self.ref.at(tr + self.dt) if not settle else (None, l_ref)
+        z_ref = l_ref - self.l_min
+        hs.U[:, M.U_C0] = z_ref
+        hs.U[:, M.U_C1] = (l_ref2 - l_ref) / self.dt
+        hs.S[M.S_T0] = hs.t
+        avg = hs.step_rk4(self.dt, self.h)
+        f = avg[:, M.O_FNET]
+        over = (f < self.ctrl_lo) | (f > self.ctrl_hi)
+        if over.any():
+            self.ctrl_clips += int(over.sum())
+        self.force[:] = f
+        d.ctrl[self.act] = f
+        mujoco.mj_step(m, d)
+        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all():
+            k = int(np.flatnonzero(~np.isfinite(d.qpos))[0]) if not np.isfinite(d.qpos).all() else 0
+            raise SimulationDiverged(t, f"body.qpos[{k}]", float(d.qpos[k]), reason="non-finite body state")
+        self.time = t + self.dt
+
+    # ------------------------------------------------------------------ measurements
+    def reference_lengths(self):
+        return self.ref.at(max(self.time, 0.0))[1]
+
+    def joint_torques(self):
+        """Actuator torques at the 10 joints (N m) from the applied cylinder forces."""
+        return self.data.qfrc_actuator[self.joint_dofs]
+
+    def mujoco_warnings(self):
+        out = {}
+        for i, w in enumerate(self.data.warning):
+            if w.number:
+                out[mujoco.mjtWarning(i).name] = int(w.number)
+        return out
+
+    def total_weight(self):
+        return float(sum(self.model.body_mass) * -self.model.opt.gravity[2])
+
+    def natural_frequencies(self):
+        """Hydraulic natural frequencies omega_h (rad/s) per cylinder at the present state, from k_h and A."""
+        p = self.hs.params.fluid
+        out = np.empty(10)
+        for i, c in enumerate(self.hs.cylinders):
+            z = min(max(self.hs.y[self.hs.drive_index(i, M.Z)], 0.0), c.stroke)
+            va = c.dead_volume_a + c.area_a * z
+            vb = c.dead_volume_b + c.area_b * (c.stroke - z)
+            kh = p.bulk_modulus * (c.area_a**2 / va + c.area_b**2 / vb)
+            out[i] = math.sqrt(kh * max(self.A[i, i], 1e-12))
+        return out
