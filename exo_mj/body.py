@@ -369,3 +369,18 @@ def add_cylinder_geoms(model, data, scene, barrel_rgba=(0.8, 0.18, 0.1, 1.0), ro
             scene.ngeom += 1
             added += 1
     return added
+
+
+def tendon_space_masses(model, qpos):
+    """Effective mass (10,) in kg of each cylinder's rod at posture ``qpos``: 1 / diag(J M^-1 J^T), unconstrained.
+
+    Used as the lumped moving mass of the prescribed-load (paper) mode.
+    """
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_forward(model, data)
+    J = _tendon_jacobian(model, data)[cylinder_ids(model)]
+    MinvJt = np.empty_like(J)  # rows: M^-1 J_k^T
+    mujoco.mj_solveM(model, data, MinvJt, np.ascontiguousarray(J))
+    A = J @ MinvJt.T
+    return 1.0 / np.diag(A)

@@ -75,7 +75,7 @@ SCHEMA = {
         "pressure_setpoint": _k("float", 210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
                                 lo_open=False),
         "amplifier": _k("str", "current", doc="servo amplifier type", choices=("current", "voltage")),
-        "loop_gain": _k("float", 40.0, "1/s", 0.0, 1000.0, "position loop gain"),
+        "loop_gain": _k("float", 25.0, "1/s", 0.0, 1000.0, "position loop gain"),
     },
     "balance": {
         "stiffness": _k("floats", [2.0e4, 2.0e4, 2.0e3], "N/m, N/m, N m/rad", 0.0, 1e8,

@@ -22,7 +22,7 @@
     <light name="fill" pos="-2 2 3" dir="0.5 -0.5 -1" diffuse="0.3 0.3 0.3"/>
     <!-- floor: contype 1 collides with the feet/hands collision geoms (conaffinity 1) only; friction ~1 -->
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="1" conaffinity="0"
-      condim="3" friction="1 0.005 0.0001"/>
+      condim="3" friction="1 0.005 0.0001" solref="0.004 1"/>
     <!-- side: looks along +y at the model, following its centre of mass -->
     <camera name="side" mode="trackcom" pos="0 -3.2 1.0" xyaxes="1 0 0 0 0 1"/>
     <!-- front: looks along -x, following the centre of mass -->

@@ -5,8 +5,9 @@
   <include file="scene.xml"/>
 
   <worldbody>
-    <!-- top at z = 0.451 m = underside of the thigh capsules at 'squat'; narrower than the hands' track (|y| > 0.17) -->
-    <geom name="seat" type="box" size="0.15 0.15 0.2255" pos="-0.35 0 0.2255" rgba="0.45 0.32 0.2 1"
-      contype="1" conaffinity="0" condim="3" friction="1 0.005 0.0001"/>
+    <!-- under the thighs only (x -0.30 .. -0.08 at 'squat', clear of the trunk and hands); top at z = 0.451 m, the
+         underside of the thigh capsules at 'squat' -->
+    <geom name="seat" type="box" size="0.11 0.15 0.2255" pos="-0.19 0 0.2255" rgba="0.45 0.32 0.2 1"
+      contype="1" conaffinity="0" condim="3" friction="1 0.005 0.0001" solref="0.004 1"/>
   </worldbody>
 </mujoco>

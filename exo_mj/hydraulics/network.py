@@ -247,6 +247,11 @@ class HydraulicSystem:
         self.U[:, M.U_PH] = phase
         self.S[M.S_T0] = self.t if t0 is None else t0
 
+    def reference_at(self, t):
+        """Rod position reference (n,) in m at time t (s), as the amplifier sees it."""
+        U = self.U
+        return U[:, M.U_C0] + U[:, M.U_C1] * (t - self.S[M.S_T0]) + U[:, M.U_A] * np.sin(U[:, M.U_W] * t + U[:, M.U_PH])
+
     def set_load(self, l0, l1=0.0, amp=0.0, omega=0.0, phase=0.0):
         """External load P_eo per drive (N, opposing extension when positive): l0 + l1 (t - t0) + amp sin(...)."""
         self.U[:, M.U_L0] = l0

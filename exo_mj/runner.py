@@ -1,0 +1,486 @@
+"""``exo-mj run``: scenario -> simulation -> results bundle (summary.json, timeseries.npz, scenario.toml, plots,
+video). The bundle is written into a temporary directory and renamed on success; a failed or interrupted run
+leaves a directory marked incomplete (file ``INCOMPLETE``, summary status ``diverged`` / ``interrupted``) holding
+everything computed so far.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from exo_mj import constants as C
+from exo_mj import scenario as scn
+from exo_mj.errors import InputError, SimulationDiverged
+from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.params import load_params, params_from_dict
+from exo_mj.progress import Progress
+from exo_mj.runio import save_timeseries
+
+CYL = C.CYLINDERS
+PER_CYL = {"length": "m", "reference_length": "m", "velocity": "m/s", "force": "N", "p_a": "Pa", "p_b": "Pa",
+           "spool": "m", "current": "A", "useful_power": "W"}
+GLOBAL = {"time": "s", "supply_pressure": "Pa", "pump_flow": "m^3/s", "pressure_setpoint": "Pa", "pump_power": "W",
+          "useful_power": "W", "swashplate_angle": "rad"}
+BODY = {"balance_force_x": "N", "balance_force_z": "N", "balance_moment_pitch": "N m", "pelvis_height": "m",
+        "pelvis_x": "m", "pelvis_height_reference": "m"}
+
+
+class Recorder:
+    """Preallocated time series: ``row(k)`` gives a dict of channel -> writable scalar slot views."""
+
+    def __init__(self, n, with_body, nq=0):
+        self.n = n
+        self.k = 0
+        names = dict(GLOBAL)
+        for c in CYL:
+            for q, u in PER_CYL.items():
+                names[f"{c}.{q}"] = u
+        if with_body:
+            names.update(BODY)
+            for j in C.JOINTS:
+                names[f"joint.{j}.angle"] = "rad"
+                names[f"joint.{j}.torque"] = "N m"
+        self.units = names
+        self.data = {name: np.zeros(n) for name in names}
+        self.qpos = np.zeros((n, nq)) if with_body else None
+
+    def channels(self):
+        """Recorded part of every channel."""
+        out = {k: v[:self.k] for k, v in self.data.items()}
+        if self.qpos is not None:
+            out["qpos"] = self.qpos[:self.k]
+        return out
+
+
+def _record_hydraulics(rec, k, t, hs, avg, avg_g, lengths, ref_lengths, velocities):
+    D = rec.data
+    D["time"][k] = t
+    D["supply_pressure"][k] = hs.y[M.PS]
+    D["pump_flow"][k] = avg_g[M.OG_QPUMP]
+    D["pressure_setpoint"][k] = hs.S[M.S_PSET]
+    D["pump_power"][k] = avg_g[M.OG_PPUMP]
+    D["swashplate_angle"][k] = avg_g[M.OG_GAMMA]
+    D["useful_power"][k] = avg[:, M.O_PUSE].sum()
+    for i, c in enumerate(CYL):
+        b = M.NPUMP + M.NDRV * i
+        D[f"{c}.length"][k] = lengths[i]
+        D[f"{c}.reference_length"][k] = ref_lengths[i]
+        D[f"{c}.velocity"][k] = velocities[i]
+        D[f"{c}.force"][k] = avg[i, M.O_FNET]
+        D[f"{c}.p_a"][k] = hs.y[b + M.PA]
+        D[f"{c}.p_b"][k] = hs.y[b + M.PB]
+        D[f"{c}.spool"][k] = hs.y[b + M.XS]
+        D[f"{c}.current"][k] = hs.y[b + M.I_]
+        D[f"{c}.useful_power"][k] = avg[i, M.O_PUSE]
+
+
+def _check_bounds(hs, t):
+    """Divergence beyond physical bounds: pressure above 1.5x the relief setting, spool beyond its stops."""
+    p_max = 1.5 * hs.params.pump.relief_pressure
+    idx = hs.pressure_state_indices()
+    names = hs.state_names()
+    bad = idx[hs.y[idx] > p_max]
+    if bad.size:
+        k = int(bad[0])
+        raise SimulationDiverged(t, names[k], hs.y[k], drive=names[k].split(".")[0],
+                                 reason=f"pressure above 1.5 x relief setting ({p_max / 1e5:.0f} bar)")
+    stop = 1.2 * hs.params.valve.spool_stop
+    for i in range(hs.n):
+        x = hs.y[hs.drive_index(i, M.XS)]
+        if abs(x) > stop:
+            raise SimulationDiverged(t, f"{hs.drive_names[i]}.spool", x, drive=hs.drive_names[i],
+                                     reason=f"spool beyond its stops (+-{hs.params.valve.spool_stop * 1e3:.2f} mm)")
+
+
+def _params(sc):
+    path = scn.resolve_path(sc["hydraulics"]["params"])
+    params = load_params(path if path.is_file() else None)
+    over = {"amplifier": {"drive": sc["hydraulics"]["amplifier"], "loop_gain": sc["hydraulics"]["loop_gain"]},
+            "pump": {"pressure_setpoint": sc["hydraulics"]["pressure_setpoint"]}}
+    return params_from_dict(over, "scenario [hydraulics]", params)
+
+
+# =============================================================================================================
+# body-driven runs
+# =============================================================================================================
+def simulate_body(sc, progress=None):
+    """Run a body-driven scenario. Returns (recorder, sim, info, error-or-None)."""
+    from exo_mj import body, motion
+    from exo_mj.coupling import CoupledSimulation
+    from exo_mj.hydraulics.stability import check_substep
+
+    model_path = scn.resolve_path(sc["body"]["model"])
+    if not model_path.is_file():
+        raise InputError(sc["_source"], "body.model", f"model file not found: {model_path}")
+    payload = sc["body"]["payload"]
+    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload, free_root=sc["body"]["free_root"])
+    s = sc["sim"]
+    dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
+    m = sc["motion"]
+    if sc[""]["mode"] == "standup":
+        ref = motion.standup(model, dt, T + dt, period=m["period"], arm_raise=m["arm_raise"],
+                             elbow_flex=m["elbow_flex"])
+    else:
+        ref = motion.walk(model, dt, T + dt, stride_time=m["stride_time"], arm_swing=m["arm_swing"])
+    _check_reference_in_range(model, ref, sc["_source"])
+    params = _params(sc)
+    sim = CoupledSimulation(model, params, ref, dt, h, fidelity=s["fidelity"], coupling=s["coupling"],
+                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
+                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"])
+    sim.start(settle_time=s["settle_time"])
+    info = {"stability": check_substep(sim.hs, h, source=sc["_source"]),
+            "hydraulic_natural_frequencies_Hz": (sim.natural_frequencies() / (2 * math.pi)).tolist(),
+            "total_weight_N": sim.total_weight(), "reference": ref.description}
+    n_steps = int(round(T / dt))
+    every = max(1, int(round(1.0 / (s["record_rate"] * dt))))
+    rec = Recorder(n_steps // every + 1, with_body=True, nq=model.nq)
+    hs, d = sim.hs, sim.data
+    root_z = model.jnt_qposadr[model.joint("root_z").id]
+    root_x = model.jnt_qposadr[model.joint("root_x").id]
+    error = None
+    try:
+        for step in range(n_steps + 1):
+            if step % every == 0:
+                k = rec.k
+                q_ref, l_ref = ref.at(sim.time)
+                _record_hydraulics(rec, k, sim.time, hs, hs.avg, hs.avg_g, d.ten_length[sim.ten], l_ref,
+                                   d.ten_velocity[sim.ten])
+                D = rec.data
+                D["balance_force_x"][k], D["balance_force_z"][k], D["balance_moment_pitch"][k] = sim.balance
+                D["pelvis_height"][k] = d.qpos[root_z]
+                D["pelvis_x"][k] = d.qpos[root_x]
+                D["pelvis_height_reference"][k] = q_ref[root_z]
+                tau = sim.joint_torques()
+                for j, name in enumerate(C.JOINTS):
+                    D[f"joint.{name}.angle"][k] = d.qpos[sim.joint_qadr[j]]
+                    D[f"joint.{name}.torque"][k] = tau[j]
+                rec.qpos[k] = d.qpos
+                rec.k += 1
+                _check_bounds(hs, sim.time)
+                if progress:
+                    progress.update(sim.time)
+            if step == n_steps:
+                break
+            sim.step()
+    except SimulationDiverged as exc:
+        error = ("diverged", exc)
+    except KeyboardInterrupt as exc:
+        error = ("interrupted", exc)
+    info["warnings"] = sim.mujoco_warnings()
+    if sim.ctrl_clips:
+        info["warnings"]["cylinder force beyond the 210 bar ctrlrange (steps)"] = sim.ctrl_clips
+    info["model"] = str(model_path)
+    info["hydraulic_states"] = sim.hs.n_active_states
+    return rec, sim.hs, info, error
+
+
+def _check_reference_in_range(model, ref, source):
+    from exo_mj import body
+
+    rng = body.cylinder_length_range(model)
+    lo = ref.lengths.min(axis=0)
+    hi = ref.lengths.max(axis=0)
+    for i, c in enumerate(CYL):
+        if lo[i] < rng[i, 0] or hi[i] > rng[i, 1]:
+            raise InputError(source, "motion", f"reference length of {c} spans [{lo[i]:.4f}, {hi[i]:.4f}] m, outside "
+                             f"its stroke [{rng[i, 0]:.4f}, {rng[i, 1]:.4f}] m")
+    jr = model.jnt_range
+    for j in C.JOINTS:
+        jid = model.joint(j).id
+        a = ref.qpos[:, model.jnt_qposadr[jid]]
+        if model.jnt_limited[jid] and (a.min() < jr[jid, 0] - 1e-9 or a.max() > jr[jid, 1] + 1e-9):
+            raise InputError(source, "motion", f"reference of joint {j} spans [{a.min():.3f}, {a.max():.3f}] rad, "
+                             f"outside its range [{jr[jid, 0]:.3f}, {jr[jid, 1]:.3f}] rad")
+
+
+# =============================================================================================================
+# prescribed-load runs (the paper's modes)
+# =============================================================================================================
+PAPER_TABLE3 = {"hip": 4038.0, "knee": 2960.0, "ankle": 2960.0, "shoulder": 4230.0, "elbow": 2342.0}
+
+
+def paper_lumped_masses(sc):
+    """Moving mass per cylinder (kg): the scenario's list, or the body's tendon-space inertia at 'squat'."""
+    given = sc["motion"]["lumped_mass"]
+    if given:
+        if len(given) != 10:
+            raise InputError(sc["_source"], "motion.lumped_mass", f"needs 10 values (one per cylinder), got {len(given)}")
+        return np.array(given), "scenario motion.lumped_mass"
+    from exo_mj import body
+
+    model = body.load_model(scn.resolve_path(sc["body"]["model"]))
+    return body.tendon_space_masses(model, body.keyframe_qpos(model, "squat")), \
+        "1/diag(J M^-1 J^T) of the body model at 'squat' (exo_mj.body.tendon_space_masses)"
+
+
+def simulate_prescribed(sc, progress=None):
+    """The paper's modes: rods are ODE states with lumped masses and prescribed loads (116 states)."""
+    from exo_mj.hydraulics.equilibrium import solve_equilibrium
+    from exo_mj.hydraulics.network import HydraulicSystem
+    from exo_mj.hydraulics.stability import check_substep
+
+    params = _params(sc)
+    s = sc["sim"]
+    hs = HydraulicSystem(params, drive_types=[C.CYLINDER_TYPE[c] for c in CYL], drive_names=CYL,
+                         fidelity=s["fidelity"])
+    hs.set_pressure_setpoint(sc["hydraulics"]["pressure_setpoint"])
+    masses, mass_source = paper_lumped_masses(sc)
+    hs.set_prescribed_masses(masses + np.array([c.rod_mass for c in hs.cylinders]))
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    types = [C.CYLINDER_TYPE[c] for c in CYL]
+    m = sc["motion"]
+    if sc[""]["mode"] == "paper_standup":
+        travel = m["standup_travel"] * strokes
+        z0 = 0.5 * (strokes - travel)
+        w = 2 * math.pi / m["period"]
+        loads = np.array([PAPER_TABLE3[t] for t in types])
+        i_d = solve_equilibrium(hs, z0, loads)
+        hs.set_closed_loop(bias_current=i_d)
+        # z_ref = z0 + travel (1 - cos w t) / 2, both sides in phase (paper mode 1)
+        hs.set_reference(z0 + 0.5 * travel, amp=0.5 * travel, omega=w, phase=-math.pi / 2, t0=0.0)
+        hs.set_load(loads)
+        desc = f"paper mode 1: constant Table-3 loads, sinusoidal input, period {m['period']} s"
+    else:
+        amp_leg = dict(zip(("hip", "knee", "ankle"), m["leg_load_amplitude"]))
+        amp_arm = dict(zip(("shoulder", "elbow"), m["arm_load_amplitude"]))
+        if len(m["leg_load_amplitude"]) != 3 or len(m["arm_load_amplitude"]) != 2:
+            raise InputError(sc["_source"], "motion.leg_load_amplitude", "needs 3 (hip, knee, shin) and 2 "
+                             "(shoulder, elbow) values")
+        amps = np.array([{**amp_leg, **amp_arm}[t] for t in types])
+        freq = np.array([m["leg_frequency"] if t in amp_leg else m["arm_frequency"] for t in types])
+        phase = np.array([0.0 if c.startswith("left") else math.pi for c in CYL])  # opposite sides 180 deg apart
+        zmid = 0.5 * strokes
+        zamp = m["walk_amplitude"] * strokes
+        i_d = solve_equilibrium(hs, zmid, np.zeros(10))
+        hs.set_closed_loop(bias_current=i_d)
+        hs.set_reference(zmid, amp=zamp, omega=2 * math.pi * freq, phase=phase, t0=0.0)
+        hs.set_load(0.0, amp=amps, omega=2 * math.pi * freq, phase=phase)
+        desc = "paper mode 2: sine-law loads (2 Hz legs, 1 Hz arms), inputs and loads of opposite sides 180 deg apart"
+    info = {"stability": check_substep(hs, s["hydraulic_substep"], source=sc["_source"]),
+            "lumped_mass_kg": masses.tolist(), "lumped_mass_source": mass_source, "reference": desc,
+            "model": None, "total_weight_N": None, "warnings": {}, "hydraulic_states": hs.n_active_states}
+    hs.reset_ledger()
+    T = sc[""]["duration"]
+    dt = 1.0 / s["record_rate"]
+    n = int(round(T / dt))
+    rec = Recorder(n + 1, with_body=False)
+    error = None
+    integrate = (lambda: hs.step_rk4(dt, s["hydraulic_substep"])) if s["integrator"] == "rk4" else \
+        (lambda: hs.step_merson(dt, rtol=s["merson_rtol"]))
+    try:
+        for k in range(n + 1):
+            _, O, OG = hs.evaluate() if k == 0 else (None, hs.avg, hs.avg_g)
+            avg, avg_g = (O, OG)
+            z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
+            v = hs.y[[hs.drive_index(i, M.V) for i in range(10)]]
+            l_min = np.array([c.retracted_length for c in hs.cylinders])
+            _record_hydraulics(rec, k, hs.t, hs, avg, avg_g, z + l_min, hs.reference_at(hs.t) + l_min, v)
+            rec.k += 1
+            _check_bounds(hs, hs.t)
+            if progress:
+                progress.update(hs.t)
+            if k == n:
+                break
+            integrate()
+    except SimulationDiverged as exc:
+        error = ("diverged", exc)
+    except KeyboardInterrupt as exc:
+        error = ("interrupted", exc)
+    return rec, hs, info, error
+
+
+# =============================================================================================================
+# summary
+# =============================================================================================================
+def summarize(sc, rec, hs, info, wall, status, error=None):
+    ch = rec.channels()
+    t = ch["time"]
+    skip = t >= sc["sim"]["metrics_skip"]
+    books = hs.ledger()
+    per = hs.per_drive_ledger()
+    cyl = {}
+    abs_work = 0.0
+    for i, c in enumerate(CYL):
+        e = (ch[f"{c}.length"] - ch[f"{c}.reference_length"])[skip]
+        f = ch[f"{c}.force"]
+        p = np.maximum(ch[f"{c}.p_a"], ch[f"{c}.p_b"])
+        pw = ch[f"{c}.useful_power"]
+        aw = float(np.trapezoid(np.abs(pw), t)) if len(t) > 1 else 0.0
+        abs_work += aw
+        cyl[c] = {"rms_tracking_error_m": float(np.sqrt(np.mean(e**2))) if e.size else None,
+                  "max_tracking_error_m": float(np.abs(e).max()) if e.size else None,
+                  "peak_force_N": float(np.abs(f).max()) if f.size else None,
+                  "mean_force_N": float(f.mean()) if f.size else None,
+                  "rms_force_N": float(np.sqrt(np.mean(f**2))) if f.size else None,
+                  "peak_pressure_Pa": float(p.max()) if p.size else None,
+                  "min_pressure_Pa": float(np.minimum(ch[f"{c}.p_a"], ch[f"{c}.p_b"]).min()) if p.size else None,
+                  "useful_work_J": float(per[c]["useful_work"]),
+                  "positive_work_J": float(per[c]["useful_work_positive"]),
+                  "absolute_work_J": aw,
+                  "throttling_loss_J": float(per[c]["throttling"])}
+    T = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    e_pump = books["pump_energy"]
+    summary = {
+        "scenario": sc[""]["name"], "mode": sc[""]["mode"], "status": status,
+        "model": info.get("model"),
+        "sim_time_s": T, "wall_time_s": wall, "realtime_factor": T / wall if wall > 0 else None,
+        "body_timestep_s": sc["sim"]["body_timestep"] if info.get("model") else None,
+        "hydraulic_substep_s": sc["sim"]["hydraulic_substep"], "hydraulic_integrator": sc["sim"]["integrator"],
+        "hydraulic_states": info["hydraulic_states"], "fidelity": sc["sim"]["fidelity"],
+        "coupling": sc["sim"]["coupling"] if info.get("model") else "prescribed loads (rods as ODE states)",
+        "cylinders": cyl,
+        "pump": {"energy_J": e_pump, "mean_power_W": e_pump / T if T else None,
+                 "min_supply_pressure_Pa": float(ch["supply_pressure"].min()),
+                 "max_supply_pressure_Pa": float(ch["supply_pressure"].max())},
+        "useful": {"energy_J": books["useful_work"], "mean_power_W": books["useful_work"] / T if T else None,
+                   "positive_work_J": books["useful_work_positive"],
+                   "positive_mean_power_W": books["useful_work_positive"] / T if T else None},
+        "efficiency": {"positive_work": books["useful_work_positive"] / e_pump if e_pump > 0 else None,
+                       "absolute_work": abs_work / e_pump if e_pump > 0 else None},
+        "energy_ledger_J": {k: float(v) for k, v in books.items()},
+        "energy_balance_residual": books["relative_residual"],
+        "clamp_events": int(hs.clamps.sum()),
+        "warnings": info.get("warnings", {}),
+        "total_weight_N": info.get("total_weight_N"),
+        "stability": info.get("stability"),
+        "reference": info.get("reference"),
+    }
+    if "balance_force_x" in ch:
+        fb = np.hypot(ch["balance_force_x"], ch["balance_force_z"])
+        summary["balance_assistance"] = {"rms_N": float(np.sqrt(np.mean(fb**2))), "peak_N": float(fb.max()),
+                                         "rms_fraction_of_weight": float(np.sqrt(np.mean(fb**2)))
+                                         / info["total_weight_N"],
+                                         "rms_pitch_moment_Nm": float(np.sqrt(np.mean(ch["balance_moment_pitch"]**2)))}
+        summary["pelvis"] = {"height_rise_m": float(ch["pelvis_height"].max() - ch["pelvis_height"][0]),
+                             "reference_height_rise_m": float(ch["pelvis_height_reference"].max()
+                                                              - ch["pelvis_height_reference"][0]),
+                             "forward_travel_m": float(ch["pelvis_x"][-1] - ch["pelvis_x"][0])}
+        summary["hydraulic_natural_frequencies_Hz"] = info.get("hydraulic_natural_frequencies_Hz")
+    else:
+        summary["balance_assistance"] = {"rms_N": None, "peak_N": None, "note": "no body in prescribed-load mode"}
+        summary["lumped_mass_kg"] = info.get("lumped_mass_kg")
+        summary["lumped_mass_source"] = info.get("lumped_mass_source")
+    if error is not None:
+        exc = error[1]
+        summary["error"] = str(exc) if str(exc) else error[0]
+        if isinstance(exc, SimulationDiverged):
+            summary["divergence"] = {"time_s": exc.time_s, "state": exc.state, "drive": exc.drive,
+                                     "value": exc.value, "reason": exc.reason}
+    return summary
+
+
+# =============================================================================================================
+# command
+# =============================================================================================================
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def write_json(path, obj):
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=True))
+    os.replace(tmp, path)
+
+
+def run_scenario(sc, out, force=False, video=None, progress=True, quiet=False):
+    """Run a resolved scenario into the directory ``out``. Returns (summary, out path, exit code)."""
+    out = Path(out)
+    if out.exists() and not force:
+        raise InputError("command line", "--out", f"{out} exists; use --force to overwrite it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    (tmp / "scenario.toml").write_text(scn.dumps({k: v for k, v in sc.items() if not k.startswith("_")}))
+    body_mode = sc[""]["mode"] in ("standup", "walk")
+    prog = Progress(sc[""]["name"], sc[""]["duration"]) if progress else None
+    t0 = time.perf_counter()
+    rec, hs, info, error = (simulate_body if body_mode else simulate_prescribed)(sc, prog)
+    wall = time.perf_counter() - t0
+    if prog:
+        prog.close(rec.data["time"][max(rec.k - 1, 0)])
+    status = "ok" if error is None else error[0]
+    summary = summarize(sc, rec, hs, info, wall, status, error)
+    save_timeseries(tmp / "timeseries.npz", rec.channels(), rec.units)
+    write_json(tmp / "summary.json", summary)
+    code = 0
+    if error is None:
+        from exo_mj import plots
+
+        plots.make_plots(tmp)
+        want_video = sc["video"]["enabled"] if video is None else video
+        if want_video and body_mode:
+            from exo_mj import render
+
+            v = sc["video"]
+            render.render_run(tmp, tmp / "video.mp4", camera=v["camera"], width=v["width"], height=v["height"],
+                              fps=v["fps"], progress=_render_progress() if progress else None)
+    else:
+        (tmp / "INCOMPLETE").write_text(f"{status}: {summary.get('error', '')}\n")
+        code = 1 if status == "diverged" else 130
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+    return summary, out, code
+
+
+def _render_progress():
+    p = {"bar": None}
+
+    def cb(done, total):
+        if p["bar"] is None:
+            p["bar"] = Progress("video", total)
+        p["bar"].update(done, force=done >= total)
+
+    return cb
+
+
+def run_command(args):
+    sc = scn.load(args.scenario, args.set)
+    sc["_source"] = str(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / f"{sc['']['name']}-{datetime.now():%Y%m%d-%H%M%S}"
+    summary, out, code = run_scenario(sc, out, force=args.force, video=False if args.no_video else None)
+    print(format_summary(summary, out))
+    if code:
+        sys.stderr.write(f"error: run {summary['status']}: {summary.get('error', '')}; partial results kept in {out}\n")
+    return code
+
+
+def format_summary(s, out):
+    lines = [f"{s['scenario']} ({s['mode']}): status {s['status']}, {s['sim_time_s']:.2f} s simulated in "
+             f"{s['wall_time_s']:.1f} s ({s['realtime_factor'] or 0:.2f}x real time), {s['hydraulic_states']} "
+             f"hydraulic states"]
+    lines.append(f"  pump: mean power {(s['pump']['mean_power_W'] or 0) / 1e3:.2f} kW, min supply "
+                 f"{s['pump']['min_supply_pressure_Pa'] / 1e5:.1f} bar; efficiency (positive work) "
+                 f"{(s['efficiency']['positive_work'] or 0) * 100:.1f} %, ledger residual "
+                 f"{s['energy_balance_residual'] * 100:.3f} %")
+    rms = [c["rms_tracking_error_m"] for c in s["cylinders"].values() if c["rms_tracking_error_m"] is not None]
+    if rms:
+        lines.append(f"  tracking: worst RMS {max(rms) * 1e3:.2f} mm, worst max "
+                     f"{max(c['max_tracking_error_m'] for c in s['cylinders'].values()) * 1e3:.2f} mm")
+    ba = s.get("balance_assistance", {})
+    if ba.get("rms_N") is not None:
+        lines.append(f"  balance assistance: RMS {ba['rms_N']:.0f} N ({ba['rms_fraction_of_weight'] * 100:.1f} % of "
+                     f"the weight {s['total_weight_N']:.0f} N), peak {ba['peak_N']:.0f} N")
+    if s["warnings"]:
+        lines.append(f"  warnings: {s['warnings']}")
+    lines.append(f"  results: {out}")
+    return "\n".join(lines)
