@@ -30,7 +30,7 @@ FOOT_GEOMS = ("left_foot_collision", "right_foot_collision")
 # ---------------------------------------------------------------------------------------------------------------
 # Loading
 # ---------------------------------------------------------------------------------------------------------------
-def load_spec(path=None, *, payload_kg=None, free_root=False):
+def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0):
     """An editable :class:`mujoco.MjSpec` of ``path`` (default :data:`SCENE_PATH`) with the overrides applied.
 
     Args:
@@ -39,6 +39,9 @@ def load_spec(path=None, *, payload_kg=None, free_root=False):
         None keeps the XML default.
       free_root: replace the planar root (root_x, root_z, root_pitch) by a free joint ``root``; keyframes are
         converted (qpos gains y = 0 and the pitch quaternion).
+      heel_support_m: length (m) of a rigid heel extension added behind each exoskeleton foot plate (0: none).
+        The paper's squat puts the centre of mass 0.32 m behind the ankles; a 0.35 m extension carries it the
+        way the paper's analysis assumes (feet as the base), without a seat or a hand-hold.
     """
     spec = mujoco.MjSpec.from_file(str(path or SCENE_PATH))
     if payload_kg is not None:
@@ -46,9 +49,28 @@ def load_spec(path=None, *, payload_kg=None, free_root=False):
             raise ValueError(f"payload_kg must be >= 0, got {payload_kg}")
         for name in PAYLOAD_GEOMS:
             spec.geom(name).mass = 0.5 * payload_kg
+    if heel_support_m:
+        _add_heel_support(spec, heel_support_m)
     if free_root:
         _make_free_root(spec)
     return spec
+
+
+def _add_heel_support(spec, length):
+    """A massless rigid plate of ``length`` (m) behind each foot's collision box, same thickness and friction."""
+    if not 0.0 < length <= 0.6:
+        raise ValueError(f"heel_support_m must be in (0, 0.6] m, got {length}")
+    for side in C.SIDES:
+        foot = spec.geom(f"{side}_foot_collision")
+        half = np.array(foot.size)
+        rear = foot.pos[0] - half[0]
+        body = spec.body(f"{side}_foot")
+        pos = [rear - 0.5 * length, foot.pos[1], foot.pos[2]]
+        size = [0.5 * length, half[1], half[2]]
+        g = body.add_geom(name=f"{side}_heel_support", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos,
+                          contype=foot.contype, conaffinity=foot.conaffinity, condim=foot.condim,
+                          friction=foot.friction, group=2, mass=0.0)  # visible in renders
+        g.rgba = [0.55, 0.57, 0.6, 1.0]
 
 
 def _make_free_root(spec):
@@ -67,17 +89,18 @@ def _make_free_root(spec):
         key.qpos = np.concatenate([[x0 + x, 0.0, z0 + z], quat, q[3:]])
 
 
-def load_model(path=None, *, payload_kg=None, free_root=False):
+def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0):
     """Compile the scene (default :data:`SCENE_PATH`) into an :class:`mujoco.MjModel`.
 
     Args:
       path: MJCF file; None -> models/scene.xml.
       payload_kg: total payload in the hands (kg), None -> the XML default (see models/README.md).
       free_root: use a 6-DOF free root instead of the planar root_x/root_z/root_pitch.
+      heel_support_m: rigid heel extension behind each foot plate, m (see :func:`load_spec`).
     """
-    if payload_kg is None and not free_root:
+    if payload_kg is None and not free_root and not heel_support_m:
         return mujoco.MjModel.from_xml_path(str(path or SCENE_PATH))
-    return load_spec(path, payload_kg=payload_kg, free_root=free_root).compile()
+    return load_spec(path, payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m).compile()
 
 
 def keyframe_qpos(model, name):

@@ -75,6 +75,9 @@ class CoupledSimulation:
         self._jac = np.zeros((model.ntendon, model.nv))
         self._jac_prev = None
         self.A = np.zeros((10, 10))
+        self._dqacc = np.zeros((model.nv, 10))
+        self._idx_z = np.array([M.NPUMP + M.NDRV * i + M.Z for i in range(10)])
+        self._idx_v = np.array([M.NPUMP + M.NDRV * i + M.V for i in range(10)])
         self.ctrl_lo = model.actuator_ctrlrange[self.act, 0].copy()
         self.ctrl_hi = model.actuator_ctrlrange[self.act, 1].copy()
         self.ctrl_clips = 0
@@ -111,65 +114,64 @@ class CoupledSimulation:
         self.time = 0.0
 
     # ------------------------------------------------------------------ one body step
-    def _balance_force(self, t):
+    def _ref_index(self, t):
+        """Index of the reference sample at time t (the reference is sampled on the body's time grid)."""
+        return min(max(int(round(t / self.dt)), 0), len(self.ref.t) - 2)
+
+    def _balance_force(self, k):
         d = self.data
-        q_ref, _ = self.ref.at(max(t, 0.0))
-        q_ref2, _ = self.ref.at(max(t, 0.0) + self.dt)
-        qd_ref = (q_ref2 - q_ref) / self.dt
-        e = q_ref[self.root_qadr] - d.qpos[self.root_qadr]
-        ed = qd_ref[self.root_qadr] - d.qvel[self.root_dofs]
-        return self.kb * e + self.cb * ed
+        q_ref = self.ref.qpos[k, self.root_qadr]
+        qd_ref = (self.ref.qpos[k + 1, self.root_qadr] - q_ref) / self.dt
+        return self.kb * (q_ref - d.qpos[self.root_qadr]) + self.cb * (qd_ref - d.qvel[self.root_dofs])
 
     def _mobility(self):
-        """Constrained tendon-space mobility A (10x10) and tendon accelerations a0 at the applied force."""
+        """Tendon accelerations a0 (10,) at the applied force and, for the mobility coupling, the constrained
+        tendon-space mobility A = dL''/dF (10 x 10, 1/kg) by finite differences of the forward dynamics."""
         m, d = self.model, self.data
         mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
         J = self._jac[self.ten]
         if self._jac_prev is None:
-            jdot_qdot = np.zeros(10)
-        else:
-            jdot_qdot = (J - self._jac_prev) @ d.qvel / self.dt
-        self._jac_prev = J.copy()
+            self._jac_prev = J.copy()
+        jdot_qdot = (J - self._jac_prev) @ d.qvel / self.dt
+        self._jac_prev[:] = J
         qacc0 = d.qacc.copy()
         a0 = J @ qacc0 + jdot_qdot
         if self.coupling == "mobility":
-            base = d.ctrl.copy()
+            dq = self._dqacc
             for j in range(10):
-                d.ctrl[self.act[j]] = base[self.act[j]] + FD_FORCE
+                a = self.act[j]
+                base = d.ctrl[a]
+                d.ctrl[a] = base + FD_FORCE
                 mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
-                self.A[:, j] = J @ (d.qacc - qacc0) / FD_FORCE
-                d.ctrl[self.act[j]] = base[self.act[j]]
+                dq[:, j] = d.qacc
+                d.ctrl[a] = base
+            dq -= qacc0[:, None]
+            np.matmul(J, dq, out=self.A)
+            self.A /= FD_FORCE
         return a0
 
     def step(self, settle=False):
-        """Advance body and hydraulics by one body step."""
+        """Advance body and hydraulics by one body step (during settling the reference is held at t = 0)."""
         m, d, hs = self.model, self.data, self.hs
         t = self.time
-        self.balance[:] = self._balance_force(t)
-        d.qfrc_applied[:] = 0.0
+        k = 0 if settle else self._ref_index(t)
+        self.balance[:] = self._balance_force(k)
         d.qfrc_applied[self.root_dofs] = self.balance
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
         mujoco.mj_forward(m, d)
-        length = d.ten_length[self.ten]
         vel = d.ten_velocity[self.ten]
         a0 = self._mobility()
-        z = length - self.l_min
-        for i in range(10):
-            b = M.NPUMP + M.NDRV * i
-            hs.y[b + M.Z] = z[i]
-            hs.y[b + M.V] = vel[i]
+        idx_z, idx_v = self._idx_z, self._idx_v
+        hs.y[idx_z] = d.ten_length[self.ten] - self.l_min
+        hs.y[idx_v] = vel
         if self.coupling == "mobility":
             hs.A[:, :] = self.A
             hs.U[:, M.U_ABIAS] = a0 - self.A @ self.force
-        else:
-            hs.A[:, :] = 0.0
-            hs.U[:, M.U_ABIAS] = 0.0
         # reference: cylinder lengths -> rod positions, linear over the step
-        tr = max(t, 0.0)
-        _, l_ref = self.ref.at(tr)
-        _, l_ref2 = self.ref.at(tr + self.dt) if not settle else (None, l_ref)
-        z_ref = l_ref - self.l_min
-        hs.U[:, M.U_C0] = z_ref
-        hs.U[:, M.U_C1] = (l_ref2 - l_ref) / self.dt
+        l_ref = self.ref.lengths[k]
+        hs.U[:, M.U_C0] = l_ref - self.l_min
+        hs.U[:, M.U_C1] = 0.0 if settle else (self.ref.lengths[k + 1] - l_ref) / self.dt
         hs.S[M.S_T0] = hs.t
         avg = hs.step_rk4(self.dt, self.h)
         f = avg[:, M.O_FNET]
@@ -178,15 +180,20 @@ class CoupledSimulation:
             self.ctrl_clips += int(over.sum())
         self.force[:] = f
         d.ctrl[self.act] = f
-        mujoco.mj_step(m, d)
-        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all():
-            k = int(np.flatnonzero(~np.isfinite(d.qpos))[0]) if not np.isfinite(d.qpos).all() else 0
+        # the positions and velocities are those of mj_forward above: recompute only actuation and
+        # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        mujoco.mj_checkAcc(m, d)
+        mujoco.mj_implicit(m, d)
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            bad = np.flatnonzero(~np.isfinite(d.qpos))
+            k = int(bad[0]) if bad.size else 0
             raise SimulationDiverged(t, f"body.qpos[{k}]", float(d.qpos[k]), reason="non-finite body state")
         self.time = t + self.dt
 
     # ------------------------------------------------------------------ measurements
     def reference_lengths(self):
-        return self.ref.at(max(self.time, 0.0))[1]
+        return self.ref.lengths[self._ref_index(self.time)]
 
     def joint_torques(self):
         """Actuator torques at the 10 joints (N m) from the applied cylinder forces."""

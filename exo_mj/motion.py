@@ -129,7 +129,7 @@ def _balancing_ankle(model, data, q, foot_target, ankle_adr, target, max_offset)
     return 0.5 * (lo + hi)
 
 
-def standup(model, dt, duration, period=3.0, arm_raise=1.2, elbow_flex=0.5, keyframe="squat", balance=True,
+def standup(model, dt, duration, period=3.0, arm_raise=1.2, elbow_flex=0.5, keyframe="squat", balance=False,
             com_target=0.12, ramp=0.15):
     """Mode 1 of the paper with the body: squat -> standing -> squat, s(t) = (1 - cos(2 pi t / period)) / 2.
 

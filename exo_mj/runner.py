@@ -35,70 +35,95 @@ BODY = {"balance_force_x": "N", "balance_force_z": "N", "balance_moment_pitch": 
 
 
 class Recorder:
-    """Preallocated time series: ``row(k)`` gives a dict of channel -> writable scalar slot views."""
+    """Preallocated time series. Per-cylinder quantities are (n, 10) blocks, per-joint quantities (n, 10);
+    :meth:`channels` expands them into the bundle's flat ``<cyl>.<quantity>`` channels."""
 
     def __init__(self, n, with_body, nq=0):
         self.n = n
         self.k = 0
-        names = dict(GLOBAL)
+        self.glob = {name: np.zeros(n) for name in GLOBAL}
+        self.cyl = {q: np.zeros((n, len(CYL))) for q in PER_CYL}
+        self.units = dict(GLOBAL)
         for c in CYL:
             for q, u in PER_CYL.items():
-                names[f"{c}.{q}"] = u
+                self.units[f"{c}.{q}"] = u
+        self.joint = {}
         if with_body:
-            names.update(BODY)
+            self.glob.update({name: np.zeros(n) for name in BODY})
+            self.units.update(BODY)
+            self.joint = {"angle": np.zeros((n, len(C.JOINTS))), "torque": np.zeros((n, len(C.JOINTS)))}
             for j in C.JOINTS:
-                names[f"joint.{j}.angle"] = "rad"
-                names[f"joint.{j}.torque"] = "N m"
-        self.units = names
-        self.data = {name: np.zeros(n) for name in names}
+                self.units[f"joint.{j}.angle"] = "rad"
+                self.units[f"joint.{j}.torque"] = "N m"
         self.qpos = np.zeros((n, nq)) if with_body else None
 
+    @property
+    def data(self):
+        return self.glob
+
     def channels(self):
-        """Recorded part of every channel."""
-        out = {k: v[:self.k] for k, v in self.data.items()}
+        """Recorded part of every channel, flat names."""
+        k = self.k
+        out = {name: v[:k] for name, v in self.glob.items()}
+        for q, block in self.cyl.items():
+            for i, c in enumerate(CYL):
+                out[f"{c}.{q}"] = block[:k, i]
+        for q, block in self.joint.items():
+            for j, name in enumerate(C.JOINTS):
+                out[f"joint.{name}.{q}"] = block[:k, j]
         if self.qpos is not None:
-            out["qpos"] = self.qpos[:self.k]
+            out["qpos"] = self.qpos[:k]
         return out
 
 
+_IDX = {name: np.array([M.NPUMP + M.NDRV * i + k for i in range(len(CYL))])
+        for name, k in (("p_a", M.PA), ("p_b", M.PB), ("spool", M.XS), ("current", M.I_))}
+
+
 def _record_hydraulics(rec, k, t, hs, avg, avg_g, lengths, ref_lengths, velocities):
-    D = rec.data
-    D["time"][k] = t
-    D["supply_pressure"][k] = hs.y[M.PS]
-    D["pump_flow"][k] = avg_g[M.OG_QPUMP]
-    D["pressure_setpoint"][k] = hs.S[M.S_PSET]
-    D["pump_power"][k] = avg_g[M.OG_PPUMP]
-    D["swashplate_angle"][k] = avg_g[M.OG_GAMMA]
-    D["useful_power"][k] = avg[:, M.O_PUSE].sum()
-    for i, c in enumerate(CYL):
-        b = M.NPUMP + M.NDRV * i
-        D[f"{c}.length"][k] = lengths[i]
-        D[f"{c}.reference_length"][k] = ref_lengths[i]
-        D[f"{c}.velocity"][k] = velocities[i]
-        D[f"{c}.force"][k] = avg[i, M.O_FNET]
-        D[f"{c}.p_a"][k] = hs.y[b + M.PA]
-        D[f"{c}.p_b"][k] = hs.y[b + M.PB]
-        D[f"{c}.spool"][k] = hs.y[b + M.XS]
-        D[f"{c}.current"][k] = hs.y[b + M.I_]
-        D[f"{c}.useful_power"][k] = avg[i, M.O_PUSE]
+    g = rec.glob
+    g["time"][k] = t
+    g["supply_pressure"][k] = hs.y[M.PS]
+    g["pump_flow"][k] = avg_g[M.OG_QPUMP]
+    g["pressure_setpoint"][k] = hs.S[M.S_PSET]
+    g["pump_power"][k] = avg_g[M.OG_PPUMP]
+    g["swashplate_angle"][k] = avg_g[M.OG_GAMMA]
+    g["useful_power"][k] = avg[:, M.O_PUSE].sum()
+    c = rec.cyl
+    c["length"][k] = lengths
+    c["reference_length"][k] = ref_lengths
+    c["velocity"][k] = velocities
+    c["force"][k] = avg[:, M.O_FNET]
+    c["useful_power"][k] = avg[:, M.O_PUSE]
+    for q, idx in _IDX.items():
+        c[q][k] = hs.y[idx]
 
 
-def _check_bounds(hs, t):
-    """Divergence beyond physical bounds: pressure above 1.5x the relief setting, spool beyond its stops."""
-    p_max = 1.5 * hs.params.pump.relief_pressure
-    idx = hs.pressure_state_indices()
-    names = hs.state_names()
-    bad = idx[hs.y[idx] > p_max]
-    if bad.size:
-        k = int(bad[0])
-        raise SimulationDiverged(t, names[k], hs.y[k], drive=names[k].split(".")[0],
-                                 reason=f"pressure above 1.5 x relief setting ({p_max / 1e5:.0f} bar)")
-    stop = 1.2 * hs.params.valve.spool_stop
-    for i in range(hs.n):
-        x = hs.y[hs.drive_index(i, M.XS)]
-        if abs(x) > stop:
-            raise SimulationDiverged(t, f"{hs.drive_names[i]}.spool", x, drive=hs.drive_names[i],
-                                     reason=f"spool beyond its stops (+-{hs.params.valve.spool_stop * 1e3:.2f} mm)")
+class BoundsCheck:
+    """Divergence beyond physical bounds: a pressure above 1.5x the relief setting, a spool beyond its stops."""
+
+    def __init__(self, hs):
+        self.hs = hs
+        self.p_max = 1.5 * hs.params.pump.relief_pressure
+        self.p_idx = hs.pressure_state_indices()
+        self.x_idx = np.array([hs.drive_index(i, M.XS) for i in range(hs.n)])
+        self.x_max = 1.2 * hs.params.valve.spool_stop
+        self.names = hs.state_names()
+
+    def __call__(self, t):
+        y = self.hs.y
+        if (y[self.p_idx] > self.p_max).any():
+            k = int(self.p_idx[np.argmax(y[self.p_idx] > self.p_max)])
+            raise SimulationDiverged(t, self.names[k], y[k], drive=self._drive(k),
+                                     reason=f"pressure above 1.5 x relief setting ({self.p_max / 1e5:.0f} bar)")
+        if (np.abs(y[self.x_idx]) > self.x_max).any():
+            k = int(self.x_idx[np.argmax(np.abs(y[self.x_idx]) > self.x_max)])
+            raise SimulationDiverged(t, self.names[k], y[k], drive=self._drive(k),
+                                     reason=f"spool beyond its stops (+-{self.hs.params.valve.spool_stop * 1e3:.2f} mm)")
+
+    def _drive(self, k):
+        name = self.names[k]
+        return None if name.startswith("pump.") else name.split(".")[0]
 
 
 def _params(sc):
@@ -118,17 +143,19 @@ def simulate_body(sc, progress=None):
     from exo_mj.coupling import CoupledSimulation
     from exo_mj.hydraulics.stability import check_substep
 
+    t_setup = time.perf_counter()
     model_path = scn.resolve_path(sc["body"]["model"])
     if not model_path.is_file():
         raise InputError(sc["_source"], "body.model", f"model file not found: {model_path}")
     payload = sc["body"]["payload"]
-    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload, free_root=sc["body"]["free_root"])
+    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload,
+                            heel_support_m=sc["body"]["heel_support"])
     s = sc["sim"]
     dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
     m = sc["motion"]
     if sc[""]["mode"] == "standup":
         ref = motion.standup(model, dt, T + dt, period=m["period"], arm_raise=m["arm_raise"],
-                             elbow_flex=m["elbow_flex"])
+                             elbow_flex=m["elbow_flex"], balance=m["balance_ankle"])
     else:
         ref = motion.walk(model, dt, T + dt, stride_time=m["stride_time"], arm_swing=m["arm_swing"])
     _check_reference_in_range(model, ref, sc["_source"])
@@ -147,11 +174,15 @@ def simulate_body(sc, progress=None):
     root_z = model.jnt_qposadr[model.joint("root_z").id]
     root_x = model.jnt_qposadr[model.joint("root_x").id]
     error = None
+    check = BoundsCheck(hs)
+    info["setup_wall_time_s"] = time.perf_counter() - t_setup
+    t_loop = time.perf_counter()
     try:
         for step in range(n_steps + 1):
             if step % every == 0:
                 k = rec.k
-                q_ref, l_ref = ref.at(sim.time)
+                q_ref = ref.qpos[sim._ref_index(sim.time)]
+                l_ref = ref.lengths[sim._ref_index(sim.time)]
                 _record_hydraulics(rec, k, sim.time, hs, hs.avg, hs.avg_g, d.ten_length[sim.ten], l_ref,
                                    d.ten_velocity[sim.ten])
                 D = rec.data
@@ -159,13 +190,11 @@ def simulate_body(sc, progress=None):
                 D["pelvis_height"][k] = d.qpos[root_z]
                 D["pelvis_x"][k] = d.qpos[root_x]
                 D["pelvis_height_reference"][k] = q_ref[root_z]
-                tau = sim.joint_torques()
-                for j, name in enumerate(C.JOINTS):
-                    D[f"joint.{name}.angle"][k] = d.qpos[sim.joint_qadr[j]]
-                    D[f"joint.{name}.torque"][k] = tau[j]
+                rec.joint["angle"][k] = d.qpos[sim.joint_qadr]
+                rec.joint["torque"][k] = sim.joint_torques()
                 rec.qpos[k] = d.qpos
                 rec.k += 1
-                _check_bounds(hs, sim.time)
+                check(sim.time)
                 if progress:
                     progress.update(sim.time)
             if step == n_steps:
@@ -175,6 +204,7 @@ def simulate_body(sc, progress=None):
         error = ("diverged", exc)
     except KeyboardInterrupt as exc:
         error = ("interrupted", exc)
+    info["loop_wall_time_s"] = time.perf_counter() - t_loop
     info["warnings"] = sim.mujoco_warnings()
     if sim.ctrl_clips:
         info["warnings"]["cylinder force beyond the 210 bar ctrlrange (steps)"] = sim.ctrl_clips
@@ -228,6 +258,7 @@ def simulate_prescribed(sc, progress=None):
     from exo_mj.hydraulics.network import HydraulicSystem
     from exo_mj.hydraulics.stability import check_substep
 
+    t_setup = time.perf_counter()
     params = _params(sc)
     s = sc["sim"]
     hs = HydraulicSystem(params, drive_types=[C.CYLINDER_TYPE[c] for c in CYL], drive_names=CYL,
@@ -274,6 +305,9 @@ def simulate_prescribed(sc, progress=None):
     n = int(round(T / dt))
     rec = Recorder(n + 1, with_body=False)
     error = None
+    check = BoundsCheck(hs)
+    info["setup_wall_time_s"] = time.perf_counter() - t_setup
+    t_loop = time.perf_counter()
     integrate = (lambda: hs.step_rk4(dt, s["hydraulic_substep"])) if s["integrator"] == "rk4" else \
         (lambda: hs.step_merson(dt, rtol=s["merson_rtol"]))
     try:
@@ -285,7 +319,7 @@ def simulate_prescribed(sc, progress=None):
             l_min = np.array([c.retracted_length for c in hs.cylinders])
             _record_hydraulics(rec, k, hs.t, hs, avg, avg_g, z + l_min, hs.reference_at(hs.t) + l_min, v)
             rec.k += 1
-            _check_bounds(hs, hs.t)
+            check(hs.t)
             if progress:
                 progress.update(hs.t)
             if k == n:
@@ -295,6 +329,7 @@ def simulate_prescribed(sc, progress=None):
         error = ("diverged", exc)
     except KeyboardInterrupt as exc:
         error = ("interrupted", exc)
+    info["loop_wall_time_s"] = time.perf_counter() - t_loop
     return rec, hs, info, error
 
 
@@ -332,7 +367,11 @@ def summarize(sc, rec, hs, info, wall, status, error=None):
     summary = {
         "scenario": sc[""]["name"], "mode": sc[""]["mode"], "status": status,
         "model": info.get("model"),
-        "sim_time_s": T, "wall_time_s": wall, "realtime_factor": T / wall if wall > 0 else None,
+        "sim_time_s": T, "wall_time_s": wall,
+        "realtime_factor": T / info["loop_wall_time_s"] if info.get("loop_wall_time_s") else None,
+        "realtime_factor_note": "simulated time / wall time of the time-stepping loop (setup, the start-up "
+                                "stability check, the equilibrium solve and the settling phase excluded)",
+        "setup_wall_time_s": info.get("setup_wall_time_s"),
         "body_timestep_s": sc["sim"]["body_timestep"] if info.get("model") else None,
         "hydraulic_substep_s": sc["sim"]["hydraulic_substep"], "hydraulic_integrator": sc["sim"]["integrator"],
         "hydraulic_states": info["hydraulic_states"], "fidelity": sc["sim"]["fidelity"],

@@ -35,7 +35,8 @@ SCHEMA = {
         "model": _k("str", "models/scene.xml", doc="MJCF scene (relative to the repository root)"),
         "payload": _k("float", -1.0, "kg", -1.0, 200.0, "mass held in the hands; -1 keeps the model's default",
                       lo_open=False),
-        "free_root": _k("bool", False, doc="6-DoF free root instead of the planar x, z, pitch root"),
+        "heel_support": _k("float", 0.0, "m", 0.0, 0.6, "rigid heel extension behind each foot plate (0: none)",
+                           lo_open=False),
     },
     "motion": {
         "period": _k("float", 3.0, "s", 0.2, 60.0, "stand-up: one rise + knee-bend period (paper: 3 s)"),
@@ -43,6 +44,8 @@ SCHEMA = {
                         lo_open=False),
         "elbow_flex": _k("float", 0.5, "rad", 0.0, 2.2, "stand-up: elbow flexion at the top of the rise",
                          lo_open=False),
+        "balance_ankle": _k("bool", False, doc="stand-up: dorsiflex the ankles to keep the centre of mass over "
+                            "the feet (human-like sit-to-stand) instead of the paper's pure sinusoid"),
         "stride_time": _k("float", 1.6, "s", 0.5, 10.0, "walk: duration of one gait cycle"),
         "arm_swing": _k("float", 0.3, "rad", 0.0, 1.0, "walk: shoulder swing amplitude", lo_open=False),
         "leg_load_amplitude": _k("floats", [1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
@@ -57,8 +60,8 @@ SCHEMA = {
                           "(empty: from the body's tendon-space inertia at the start posture)", lo_open=False),
     },
     "sim": {
-        "body_timestep": _k("float", 5e-4, "s", 0.0, 0.01, "MuJoCo timestep"),
-        "hydraulic_substep": _k("float", 2e-5, "s", 0.0, 1e-3, "RK4 sub-step of the hydraulics"),
+        "body_timestep": _k("float", 1e-3, "s", 0.0, 0.01, "MuJoCo timestep"),
+        "hydraulic_substep": _k("float", 3.125e-5, "s", 0.0, 1e-3, "RK4 sub-step of the hydraulics"),
         "integrator": _k("str", "rk4", doc="hydraulic integrator", choices=("rk4", "merson")),
         "merson_rtol": _k("float", 1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance"),
         "fidelity": _k("str", "full", doc="hydraulic model level", choices=("full", "reduced")),

@@ -81,8 +81,9 @@ def spos(x, eps):
 
 
 @njit(cache=True, inline="always")
-def sabs(x, eps):
-    return math.sqrt(x * x + eps * eps)
+def smooth_sign(v, v0):
+    """Smoothed sign for Coulomb friction: v / sqrt(v^2 + v0^2) (~ tanh(v / v0), cheaper)."""
+    return v / math.sqrt(v * v + v0 * v0)
 
 
 @njit(cache=True, inline="always")
@@ -93,7 +94,7 @@ def floor_rate(p, dpdt, p_floor):
     return dpdt
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
 def rhs(t, y, G, S, D, U, A, dydt, O, OG):
     """dy/dt of the whole network.
 
@@ -160,10 +161,15 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
         dp_at = pa - pt
         dp_pb = ps - pb
         dp_bt = pb - pt
-        q_pa = kv * o_pa * ssqrt(dp_pa, dpl)
-        q_at = kv * o_at * ssqrt(dp_at, dpl)
-        q_pb = kv * o_pb * ssqrt(dp_pb, dpl)
-        q_bt = kv * o_bt * ssqrt(dp_bt, dpl)
+        # r = sqrt(dp^2 + dp_lam^2) serves both the regularised orifice law and the flow-force magnitude
+        r_pa = math.sqrt(dp_pa * dp_pa + dpl * dpl)
+        r_at = math.sqrt(dp_at * dp_at + dpl * dpl)
+        r_pb = math.sqrt(dp_pb * dp_pb + dpl * dpl)
+        r_bt = math.sqrt(dp_bt * dp_bt + dpl * dpl)
+        q_pa = kv * o_pa * dp_pa / math.sqrt(r_pa)
+        q_at = kv * o_at * dp_at / math.sqrt(r_at)
+        q_pb = kv * o_pb * dp_pb / math.sqrt(r_pb)
+        q_bt = kv * o_bt * dp_bt / math.sqrt(r_bt)
 
         if reduced:
             # reduced fidelity: first-order spool fitted to the full valve's step, quasi-static pilot
@@ -212,14 +218,13 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
             dydt[b + PY1] = dp1
             dydt[b + PY2] = dp2
             # (2.5) spool: pilot pressure, feedback rod, damping, spring, flow force, friction, stops
-            f_flow = d[D_KFF] * (o_pa * sabs(dp_pa, dpl) + o_bt * sabs(dp_bt, dpl)
-                                 - o_pb * sabs(dp_pb, dpl) - o_at * sabs(dp_at, dpl))
+            f_flow = d[D_KFF] * (o_pa * r_pa + o_bt * r_bt - o_pb * r_pb - o_at * r_at)
             f_stop = 0.0
             if xs > d[D_XSTOP]:
                 f_stop = d[D_KSSTOP] * (xs - d[D_XSTOP])
             elif xs < -d[D_XSTOP]:
                 f_stop = d[D_KSSTOP] * (xs + d[D_XSTOP])
-            f_fric = d[D_FCS] * math.tanh(vs / 1.0e-3)
+            f_fric = d[D_FCS] * smooth_sign(vs, 1.0e-3)
             f_sp = (a_s * (py1 - py2) - p_oc - d[D_BS] * vs - d[D_CS] * xs - f_flow - f_fric - f_stop)
             dydt[b + XS] = vs
             dydt[b + VS] = f_sp / d[D_MS]
@@ -242,7 +247,7 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
 
         # (3.1) forces on the rod: pressure force, viscous + smoothed Coulomb friction, end stops, external load
         f_p = pa * d[D_AA] - pb * d[D_AB]
-        f_fr = d[D_BV] * v + d[D_FC] * math.tanh(v / d[D_VF])
+        f_fr = d[D_BV] * v + d[D_FC] * smooth_sign(v, d[D_VF])
         f_es = 0.0
         if z > stroke:
             f_es = -d[D_KSTOP] * (z - stroke) - d[D_BSTOP] * v

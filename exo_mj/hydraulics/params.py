@@ -192,7 +192,7 @@ class Cylinder:
     viscous_friction: float = _nonneg(1000.0, "N s/m", "hydraulics-data.md §4.2, scaled from HyL 700 N s/m (D)",
                                       "k_tr.gd", hi=1e6)
     coulomb_friction: float = _nonneg(150.0, "N", "hydraulics-data.md §4.2, scaled from HyL 100 N (D)",
-                                      "smoothed with tanh(v / friction_velocity)", hi=1e5)
+                                      "smoothed: F_c v / sqrt(v^2 + v_f^2)", hi=1e5)
     friction_velocity: float = _pos(0.01, "m/s", "hydraulics-data.md §4.2 Stribeck velocity 0.01-0.02 (D)", "",
                                     hi=1.0)
     leakage: float = _nonneg(1.7e-13, "m^3/(s Pa)", "HyL scripts, hydraulics-data.md §4.1 (V H)",
