@@ -114,6 +114,16 @@ def _cmd_plot(args):
     return 0
 
 
+def _cmd_paper(args):
+    from exo_mj import compare
+
+    comp = compare.paper_report(args.out, reuse=args.runs, progress=True)
+    print(compare.headline(comp))
+    print(f"report: {Path(args.out) / 'report.md'} and {Path(args.out) / 'report.html'}; numbers in "
+          f"{Path(args.out) / 'comparison.json'} ({comp['wall_time_s']:.0f} s)")
+    return 0
+
+
 def _progress_printer(label):
     if not sys.stderr.isatty():
         return None
@@ -179,6 +189,11 @@ def build_parser():
     s = sub.add_parser("plot", help="write the plots of a saved run")
     s.add_argument("run_dir")
     s.set_defaults(func=_cmd_plot)
+
+    s = sub.add_parser("paper", help="run the paper's modes and the body runs; write a comparison report")
+    s.add_argument("--out", required=True, help="report directory (runs go to OUT/runs)")
+    s.add_argument("--runs", action="store_true", help="reuse the runs already in OUT/runs")
+    s.set_defaults(func=_cmd_paper)
     return p
 
 

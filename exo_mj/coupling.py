@@ -86,6 +86,11 @@ class CoupledSimulation:
     # ------------------------------------------------------------------ setup
     def start(self, settle_time=0.0):
         """Place the body at the reference start, solve the hydraulic equilibrium, settle at rest."""
+        self.prepare()
+        self.settle(settle_time)
+
+    def prepare(self):
+        """Place the body at the reference start and solve the hydraulic static equilibrium that holds it."""
         d, m = self.data, self.model
         q0, l0 = self.ref.at(0.0)
         d.qpos[:] = q0
@@ -94,7 +99,12 @@ class CoupledSimulation:
         tau = body.static_joint_torques(m, qpos=q0)
         arms = body.moment_arms(m, d)
         loads = np.array([tau[C.CYLINDER_JOINT[n]] for n in C.CYLINDERS]) / arms
-        loads = np.clip(loads, 0.8 * self.ctrl_lo, 0.8 * self.ctrl_hi)
+        # hold no more than the supply can: half the supply on the loaded side (a start posture the feet-as-base
+        # statics cannot split well, e.g. heel and toe contact in walk_start, settles during the settling phase)
+        ps = self.hs.S[M.S_PSET]
+        cap = np.array([0.5 * ps * c.area_a for c in self.hs.cylinders])
+        ann = np.array([0.5 * ps * c.area_b for c in self.hs.cylinders])
+        loads = np.clip(loads, -ann, cap)
         hs = self.hs
         hs.block_rods()
         z = d.ten_length[self.ten] - self.l_min
@@ -105,6 +115,13 @@ class CoupledSimulation:
         hs.set_reference(z)
         self.force[:] = loads
         d.ctrl[self.act] = loads
+        mujoco.mj_forward(m, d)
+        self._mobility()  # the rod mobility at the start posture (for the start-up stability check)
+        hs.A[:, :] = self.A if self.coupling == "mobility" else 0.0
+
+    def settle(self, settle_time):
+        """Hold the start reference for ``settle_time`` (s), unrecorded, then reset the books."""
+        hs = self.hs
         hs.reset_ledger()
         self.time = -settle_time
         while self.time < -1e-12:

@@ -60,17 +60,22 @@ def _root_adr(model):
     return [_joint_adr(model, n) for n in C.ROOT_JOINTS]
 
 
+def _sole_corners(model, data, foot):
+    """World coordinates (4, 3) of the bottom corners of foot ``foot`` (0 left, 1 right)."""
+    g = model.geom(body.FOOT_GEOMS[foot]).id
+    size = model.geom_size[g]
+    corners = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)]) * size
+    return data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
+
+
 def _lowest_sole_point(model, data):
-    """(x, z, foot index) of the lowest bottom corner of the two foot boxes."""
-    best = (0.0, np.inf, -1)
-    for f, geom in enumerate(body.FOOT_GEOMS):
-        g = model.geom(geom).id
-        size = model.geom_size[g]
-        corners = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)]) * size
-        world = data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
-        k = int(np.argmin(world[:, 2]))
-        if world[k, 2] < best[1] - 1e-9:
-            best = (world[k, 0], world[k, 2], f)
+    """(foot index, corner index, world z) of the lowest bottom corner of the two foot boxes."""
+    best = (-1, -1, np.inf)
+    for f in range(2):
+        z = _sole_corners(model, data, f)[:, 2]
+        k = int(np.argmin(z))
+        if z[k] < best[2] - 1e-9:
+            best = (f, k, z[k])
     return best
 
 
@@ -188,39 +193,225 @@ def gait_splines():
     return {j: CubicSpline(GAIT_PCT / 100.0, np.radians(v), bc_type="periodic") for j, v in GAIT_DEG.items()}
 
 
-def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35):
-    """Level walking from the gait table; pelvis x from the non-sliding stance foot, z from the lowest sole point."""
-    data = mujoco.MjData(model)
+# ---------------------------------------------------------------------------------------------------------------
+# walking
+# ---------------------------------------------------------------------------------------------------------------
+class _Planar:
+    """Vectorised sagittal-plane kinematics of the model (root x = z = 0): positions of sole corners and of the
+    whole-body centre of mass relative to the pelvis origin, for batches of (pitch, joint angles).
+
+    Every body frame is aligned with the world at q = 0 (models/README.md), every joint is a hinge about +-y, so a
+    link's world pitch is the root pitch plus the signed sum of the hinge angles above it.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        nb = model.nbody
+        self.parent = model.body_parentid.copy()
+        self.pos = model.body_pos[:, [0, 2]].copy()
+        self.ipos = model.body_ipos[:, [0, 2]].copy()
+        self.mass = model.body_mass.copy()
+        self.jnt = -np.ones(nb, int)  # qpos address of the hinge of each body (-1: welded or root)
+        self.sign = np.zeros(nb)
+        for j in range(model.njnt):
+            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and model.names[model.name_jntadr[j]:].split(
+                    b"\0", 1)[0].decode() not in C.ROOT_JOINTS:
+                b = model.jnt_bodyid[j]
+                self.jnt[b] = model.jnt_qposadr[j]
+                self.sign[b] = model.jnt_axis[j][1]
+        self.pelvis = model.body("pelvis").id
+        self.foot_geom = []
+        for f in range(2):
+            g = model.geom(body.FOOT_GEOMS[f]).id
+            size = model.geom_size[g]
+            gp = model.geom_pos[g][[0, 2]]
+            self.foot_geom.append((model.geom_bodyid[g], gp + [-size[0], -size[2]], gp + [size[0], -size[2]]))
+
+    def frames(self, q):
+        """World pitch (k, nb) and position (k, nb, 2) of every body for qpos batch q (root x = z = 0)."""
+        k = q.shape[0]
+        ang = np.zeros((k, self.model.nbody))
+        pos = np.zeros((k, self.model.nbody, 2))
+        pitch = q[:, _joint_adr(self.model, "root_pitch")]
+        for b in range(1, self.model.nbody):
+            p = self.parent[b]
+            if b == self.pelvis:
+                ang[:, b] = pitch
+                pos[:, b] = 0.0
+                continue
+            pos[:, b] = pos[:, p] + _rot(ang[:, p], self.pos[b])
+            ang[:, b] = ang[:, p] + (self.sign[b] * q[:, self.jnt[b]] if self.jnt[b] >= 0 else 0.0)
+        return ang, pos
+
+    def feet(self, q):
+        """(heel, toe) sole corners (k, 2) of each foot [left, right] and the centre of mass (k, 2)."""
+        ang, pos = self.frames(q)
+        out = []
+        for b, heel, toe in self.foot_geom:
+            out.append((pos[:, b] + _rot(ang[:, b], heel), pos[:, b] + _rot(ang[:, b], toe)))
+        com = np.einsum("b,kbi->ki", self.mass, pos + _rot(ang, self.ipos)) / self.mass.sum()
+        return out, com
+
+
+def _rot(theta, v):
+    """Rotate planar vectors v (..., 2) = (x, z) by theta about +y (x' = x c + z s, z' = -x s + z c)."""
+    c, s = np.cos(theta), np.sin(theta)
+    v = np.broadcast_to(v, np.shape(theta) + (2,)) if np.ndim(v) == 1 else v
+    return np.stack([v[..., 0] * c + v[..., 1] * s, -v[..., 0] * s + v[..., 1] * c], axis=-1)
+
+
+# gait events of the reference (fractions of the cycle, hydraulics-data.md §6.1: stance 0-60 %, double support
+# 0-12 % and 50-62 %): heel strike at 0, the foot is flat from FOOT_FLAT to 50 %, rolls over the toe until toe-off.
+FOOT_FLAT = 0.12
+TOE_OFF = 0.62
+SWING_CLEARANCE = 0.02  # m, least height of the swing foot above the stance sole in mid-swing
+PITCH_WEIGHT = 1.0  # 1/rad, weight of the pitch regularisation
+
+
+class WalkSolution:
+    """The solved half-cycle of the walk (left heel strike at phase 0; the right leg is the same half a cycle later).
+
+    pitch(phase): pelvis pitch (rad), period 0.5; ankle_offset(phase): added to the §6.2 ankle (rad), period 1, per
+    leg at its own phase; residual: the least-squares residual of the contact conditions at the solution.
+    """
+
+    def __init__(self, pitch, ankle_offset, info):
+        self.pitch = pitch
+        self.ankle_offset = ankle_offset
+        self.info = info
+
+
+def _periodic(knots_x, values, period):
+    x = np.append(knots_x, period)
+    return CubicSpline(x, np.append(values, values[0]), bc_type="periodic")
+
+
+def walk_angles(model, phase, pitch_fn, ankle_fn, arm_swing=0.3, elbow=0.35, base=None):
+    """qpos (k, nq) at the gait phases ``phase`` (left-leg phase, k values) with root x = z = 0."""
     sp = gait_splines()
-    t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
-    q0 = body.keyframe_qpos(model, "walk_start")
-    ax, az, ap = _root_adr(model)
-    pitch = q0[ap]
+    q = np.tile(body.keyframe_qpos(model, "walk_start") if base is None else base, (len(phase), 1))
     hip_mean = np.radians(10.0)
     hip_half = np.radians(20.0)
-    qpos = np.empty((len(t), model.nq))
-    x_root = 0.0
-    prev = None
-    for k, tk in enumerate(t):
-        phase = (tk / stride_time) % 1.0
-        q = q0.copy()
-        for side, shift in (("left", 0.0), ("right", 0.5)):
-            ph = (phase + shift) % 1.0
-            for jt in ("hip", "knee", "ankle"):
-                q[_joint_adr(model, f"{side}_{jt}")] = float(sp[jt](ph))
-            # arm swings with the opposite leg's hip
-            other = (phase + 0.5 - shift) % 1.0
-            q[_joint_adr(model, f"{side}_shoulder")] = arm_swing * (float(sp["hip"](other)) - hip_mean) / hip_half
-            q[_joint_adr(model, f"{side}_elbow")] = elbow
-        q[ax], q[az], q[ap] = 0.0, 0.0, pitch
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
-        px, pz, foot = _lowest_sole_point(model, data)
-        if prev is not None and prev[2] == foot:
-            x_root += -(px - prev[0])  # the stance contact point stays put
-        prev = (px, pz, foot)
-        q[ax] = q0[ax] + x_root
-        q[az] = -pz
-        qpos[k] = q
-    lengths = body.joint_reference_to_lengths(model, qpos)
-    return Reference(t, qpos, lengths, f"level walking, stride {stride_time} s, gait table hydraulics-data.md §6.2")
+    for side, shift in (("left", 0.0), ("right", 0.5)):
+        ph = (phase + shift) % 1.0
+        q[:, _joint_adr(model, f"{side}_hip")] = sp["hip"](ph)
+        q[:, _joint_adr(model, f"{side}_knee")] = sp["knee"](ph)
+        q[:, _joint_adr(model, f"{side}_ankle")] = sp["ankle"](ph) + ankle_fn(ph)
+        other = (phase + 0.5 - shift) % 1.0  # the arm swings with the opposite leg's hip
+        q[:, _joint_adr(model, f"{side}_shoulder")] = arm_swing * (sp["hip"](other) - hip_mean) / hip_half
+        q[:, _joint_adr(model, f"{side}_elbow")] = elbow
+    ax, az, ap = _root_adr(model)
+    q[:, ax] = q[:, az] = 0.0
+    q[:, ap] = pitch_fn(phase % 0.5)
+    return q
+
+
+def solve_walk(model, stride_time=1.6, n=120, n_pitch=10, n_ankle=20, pitch_nominal=0.2, zmp_margin=0.03,
+               arm_swing=0.3, elbow=0.35):
+    """Pelvis pitch and stance-ankle corrections that make the §6.2 gait kinematically consistent.
+
+    Conditions over the half cycle (left heel strike at 0, the right leg half a cycle later):
+    double support (0..FOOT_FLAT): the left heel and the right toe on one level, their distance constant (no slide);
+    single support (FOOT_FLAT..0.5): the left sole flat, the right (swing) foot above it (clearance), the centre of
+    pressure of the motion (x_com - z_com x''_com / g) inside the left sole; small ankle corrections (larger in
+    swing), pitch near ``pitch_nominal`` (the upper body's centre of mass over the hips), smooth.
+    """
+    from scipy.optimize import least_squares
+
+    pl = _Planar(model)
+    phase = np.arange(n) / (2 * n)  # [0, 0.5)
+    kp = np.arange(n_pitch) * 0.5 / n_pitch
+    ka = np.arange(n_ankle) / n_ankle
+    ds = phase <= FOOT_FLAT + 1e-9
+    ss = ~ds
+    # weight of the ankle correction by the leg's own phase: free in stance, held to the table in swing
+    swing_a = (ka > TOE_OFF + 0.03) & (ka < 0.97)
+    w_ank = np.where(swing_a, 1.0, 0.05)
+    dtp = stride_time / (2 * n)  # s per sample
+    g = 9.81
+    clear = SWING_CLEARANCE * np.sin(np.pi * np.clip((phase - FOOT_FLAT) / (0.5 - FOOT_FLAT), 0, 1)) ** 0.5
+
+    def unpack(u):
+        return _periodic(kp, u[:n_pitch], 0.5), _periodic(ka, u[n_pitch:n_pitch + n_ankle], 1.0), u[-1]
+
+    def evaluate(u):
+        pf, af, s0 = unpack(u)
+        q = walk_angles(model, phase, pf, af, arm_swing, elbow)
+        (lh, lt), (rh, rt) = pl.feet(q)[0]
+        com = pl.feet(q)[1]
+        return q, lh, lt, rh, rt, com, s0
+
+    def residual(u):
+        q, lh, lt, rh, rt, com, s0 = evaluate(u)
+        r = []
+        # double support: left heel and right toe level, constant distance
+        r.append(100 * (lh[ds, 1] - rt[ds, 1]))
+        r.append(100 * (lh[ds, 0] - rt[ds, 0] - s0))
+        # rockers: left heel the lowest point of the left foot, right toe of the right one
+        r.append(100 * np.minimum(lt[ds, 1] - lh[ds, 1], 0))
+        r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))
+        # single support: left foot flat, right foot clear
+        r.append(100 * (lh[ss, 1] - lt[ss, 1]))
+        low_r = np.minimum(rh[ss, 1], rt[ss, 1])
+        r.append(100 * np.minimum(low_r - lh[ss, 1] - clear[ss], 0))
+        # centre of pressure inside the sole (world x of the pelvis from the non-sliding left heel)
+        x_pel = -lh[:, 0]
+        step = lh[0, 0] - rh[0, 0]
+        xc = x_pel + com[:, 0]
+        xc_ext = np.concatenate([[xc[-1] - step], xc, [xc[0] + step]])
+        acc = (xc_ext[2:] - 2 * xc_ext[1:-1] + xc_ext[:-2]) / dtp**2
+        zc = com[:, 1] - lh[:, 1]  # centre of mass height above the floor
+        cop = xc - zc * acc / g
+        heel_w, toe_w = x_pel + lh[:, 0], x_pel + lt[:, 0]
+        r.append(30 * np.minimum(cop[ss] - heel_w[ss] - zmp_margin, 0))
+        r.append(30 * np.minimum(toe_w[ss] - zmp_margin - cop[ss], 0))
+        r.append(3 * (cop[ss] - 0.5 * (heel_w[ss] + toe_w[ss])))
+        # regularisation
+        r.append(PITCH_WEIGHT * (u[:n_pitch] - pitch_nominal))
+        r.append(w_ank * u[n_pitch:n_pitch + n_ankle])
+        r.append(3.0 * np.diff(np.append(u[:n_pitch], u[0]), 2))
+        a = u[n_pitch:n_pitch + n_ankle]
+        r.append(3.0 * (np.roll(a, 1) - 2 * a + np.roll(a, -1)))
+        return np.concatenate(r)
+
+    u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_ankle), [0.5]])
+    sol = least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.1), ftol=1e-10, xtol=1e-10, max_nfev=60)
+    pf, af, s0 = unpack(sol.x)
+    q, lh, lt, rh, rt, com, s0 = evaluate(sol.x)
+    info = dict(cost=float(sol.cost), message=sol.message, step=float(lh[0, 0] - rh[0, 0]), nfev=int(sol.nfev),
+                ds_level_mm=float(np.abs(lh[ds, 1] - rt[ds, 1]).max() * 1e3),
+                ds_slide_mm=float(np.ptp(lh[ds, 0] - rt[ds, 0]) * 1e3),
+                flat_mm=float(np.abs(lh[ss, 1] - lt[ss, 1]).max() * 1e3))
+    return WalkSolution(pf, af, info)
+
+
+def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, solution=None):
+    """Level walking from the gait table (hydraulics-data.md §6.2), kinematically consistent with a flat floor.
+
+    Hip and knee angles are the §6.2 periodic splines, the right leg half a cycle behind the left; the ankles are the
+    §6.2 spline plus the stance corrections of :func:`solve_walk` (which also gives the pelvis pitch). The pelvis
+    height puts the lowest sole corner on the floor, its x keeps the heel of the leading foot (the carrying contact
+    from its heel strike to the other heel strike) in place: the contacts do not slide.
+    """
+    sol = solve_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow) if solution is None else solution
+    pl = _Planar(model)
+    t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
+    phase = (t / stride_time + 1e-9) % 1.0
+    q = walk_angles(model, phase, sol.pitch, sol.ankle_offset, arm_swing, elbow)
+    (lh, lt), (rh, rt) = pl.feet(q)[0]
+    ax, az, ap = _root_adr(model)
+    q0 = body.keyframe_qpos(model, "walk_start")
+    lowest = np.min(np.stack([lh[:, 1], lt[:, 1], rh[:, 1], rt[:, 1]]), axis=0)
+    q[:, az] = -lowest - model.body_pos[model.body("pelvis").id][2]  # root_z = 0: pelvis frame at its body pos
+    # heel strikes every half cycle, the step being the heel-to-heel distance at heel strike
+    q_hs = walk_angles(model, np.array([0.0]), sol.pitch, sol.ankle_offset, arm_swing, elbow)
+    (h0, _), (h1, _) = pl.feet(q_hs)[0]
+    step = float(h0[0, 0] - h1[0, 0])
+    n_step = np.floor(t / (0.5 * stride_time) + 1e-9)
+    left_leads = n_step % 2 == 0
+    heel_rel = np.where(left_leads, lh[:, 0], rh[:, 0])
+    x_heel = float(q0[ax] + h0[0, 0]) + n_step * step
+    q[:, ax] = x_heel - heel_rel
+    lengths = body.joint_reference_to_lengths(model, q)
+    return Reference(t, q, lengths, f"level walking, stride {stride_time} s, step {step:.3f} m, gait table "
+                     f"hydraulics-data.md §6.2 (hip, knee; ankle + stance corrections), solved pelvis pitch")

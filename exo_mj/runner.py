@@ -163,8 +163,10 @@ def simulate_body(sc, progress=None):
     sim = CoupledSimulation(model, params, ref, dt, h, fidelity=s["fidelity"], coupling=s["coupling"],
                             balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
                             pressure_setpoint=sc["hydraulics"]["pressure_setpoint"])
-    sim.start(settle_time=s["settle_time"])
-    info = {"stability": check_substep(sim.hs, h, source=sc["_source"]),
+    sim.prepare()
+    stability = check_substep(sim.hs, h, source=sc["_source"])  # before any stepping: refuse unstable steps
+    sim.settle(s["settle_time"])
+    info = {"stability": stability,
             "hydraulic_natural_frequencies_Hz": (sim.natural_frequencies() / (2 * math.pi)).tolist(),
             "total_weight_N": sim.total_weight(), "reference": ref.description}
     n_steps = int(round(T / dt))

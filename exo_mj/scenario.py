@@ -60,7 +60,7 @@ SCHEMA = {
                           "(empty: from the body's tendon-space inertia at the start posture)", lo_open=False),
     },
     "sim": {
-        "body_timestep": _k("float", 1e-3, "s", 0.0, 0.01, "MuJoCo timestep"),
+        "body_timestep": _k("float", 5e-4, "s", 0.0, 0.01, "MuJoCo timestep"),
         "hydraulic_substep": _k("float", 3.125e-5, "s", 0.0, 1e-3, "RK4 sub-step of the hydraulics"),
         "integrator": _k("str", "rk4", doc="hydraulic integrator", choices=("rk4", "merson")),
         "merson_rtol": _k("float", 1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance"),
@@ -78,7 +78,7 @@ SCHEMA = {
         "pressure_setpoint": _k("float", 210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
                                 lo_open=False),
         "amplifier": _k("str", "current", doc="servo amplifier type", choices=("current", "voltage")),
-        "loop_gain": _k("float", 25.0, "1/s", 0.0, 1000.0, "position loop gain"),
+        "loop_gain": _k("float", 15.0, "1/s", 0.0, 1000.0, "position loop gain"),
     },
     "balance": {
         "stiffness": _k("floats", [2.0e4, 2.0e4, 2.0e3], "N/m, N/m, N m/rad", 0.0, 1e8,

@@ -259,3 +259,20 @@ def test_reduced_fidelity_against_full():
     b = _record(_transient_system("reduced"), lambda hs, dt: hs.step_rk4(dt, 20e-6))
     force_err = np.sqrt(np.mean((a[:, 0] - b[:, 0]) ** 2)) / (a[:, 0].max() - a[:, 0].min())
     assert force_err < 0.10
+
+
+def test_static_equilibrium_start_holds_without_a_jolt():
+    """Chamber pressures, spool null and pump state solved for given rods and loads: nothing moves afterwards."""
+    hs = HydraulicSystem()
+    hs.set_prescribed_masses([40.0] * 10)
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    z0 = 0.3 * strokes
+    i_d = solve_equilibrium(hs, z0, TABLE3_LOADS)
+    hold_reference(hs, i_d)
+    dydt, O, _ = hs.evaluate()
+    np.testing.assert_allclose(O[:, M.O_FP], TABLE3_LOADS, rtol=1e-6)  # p_a A_a - p_b A_b = P_eo
+    for _ in range(100):
+        hs.step_rk4(1e-3, 20e-6)
+    z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
+    assert np.abs(z - z0).max() < 1e-6  # m, after 0.1 s
+    assert abs(hs.y[M.PS] - hs.S[M.S_PSET]) < 4 * BAR  # within the regulator droop

@@ -284,7 +284,7 @@ class Amplifier:
     drive: str = _f("current", "-", "makers require current feedback (hydraulics-data.md §1.5)",
                     "'current' (current-controlled) or 'voltage' (paper's (2.1), U = R i_d)",
                     choices=("current", "voltage"))
-    loop_gain: float = _pos(25.0, "1/s", "D: below 2 zeta omega_h of the heaviest drive (hip, 33 Hz, prescribed mode)",
+    loop_gain: float = _pos(15.0, "1/s", "D: 25 1/s excites a growing 10 Hz arm mode (shoulder + elbow with payload)",
                             "position loop gain; K_p = loop_gain * A_A / K_q", hi=1e4)
     feedforward: float = _nonneg(1.0, "-", "D: full velocity feed-forward", "fraction of v_ref fed forward", hi=2.0)
     saturation: float = _pos(1.0, "-", "paper: saturation at rated current", "fraction of rated current", hi=2.0)

@@ -1,0 +1,116 @@
+"""Command line: bad input -> one line, exit code 2, no traceback; outputs are atomic; runs are deterministic."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+ENV = dict(os.environ, MUJOCO_GL="egl")
+
+
+def exo(*args, cwd=REPO):
+    return subprocess.run([sys.executable, "-m", "exo_mj", *args], cwd=cwd, env=ENV, capture_output=True, text=True,
+                          timeout=600)
+
+
+def _one_line_error(res, *fragments):
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+
+
+def _write(tmp_path, text, name="bad.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, fragments", [
+    ('name = "x"\nmode = "standup"\ncolour = 3\n', ["colour", "unknown key"]),  # unknown key
+    ('mode = "standup"\nduration = "long"\n', ["duration", "must be a number"]),  # wrong type
+    ('mode = "standup"\nduration = -1.0\n', ["duration", "out of range", "allowed (0, 600] s"]),  # out of range
+    ('mode = "standup"\nduration = nan\n', ["duration", "finite"]),  # non-finite
+    ('mode = "standup"\n[sim]\nbody_timestep = 0.0\n', ["sim.body_timestep", "allowed (0, 0.01] s"]),
+    ('mode = "standup"\n[hydraulics]\npressure_setpoint = 300e5\n', ["hydraulics.pressure_setpoint", "2.1e+07"]),
+    ('mode = "dance"\n', ["mode", "not allowed"]),
+    ('mode = "standup"\n[sim]\nhydraulic_substep = 1e-4\n', ["sim.hydraulic_substep", "stability region"]),
+    ('mode = "standup"\n[motion]\narm_raise = 2.4\n', ["motion", "outside"]),  # reference outside stroke/range
+    ('mode = "standup" [\n', ["not valid TOML"]),
+])
+def test_scenario_errors_are_one_line(tmp_path, text, fragments):
+    p = _write(tmp_path, text)
+    res = exo("run", str(p), "--out", str(tmp_path / "out"), "--no-video")
+    _one_line_error(res, str(p), *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_file_and_bad_override(tmp_path):
+    _one_line_error(exo("run", str(tmp_path / "nope.toml")), "nope.toml", "not found")
+    _one_line_error(exo("run", "scenarios/paper_standup.toml", "--set", "sim.fidelity=medium", "--out",
+                        str(tmp_path / "o")), "sim.fidelity", "not allowed")
+    _one_line_error(exo("params", str(tmp_path / "nope.toml")), "not found")
+    _one_line_error(exo("valve-step", "--supply-pressure", "900"), "--supply-pressure", "[20, 315] bar")
+    _one_line_error(exo("run"), "command line")
+
+
+def test_parameter_file_errors(tmp_path):
+    p = _write(tmp_path, "[cylinder.knee]\nbore = 0.02\nrod_diameter = 0.021\n", "h.toml")
+    _one_line_error(exo("params", str(p)), "cylinder.knee.rod_diameter", "smaller than the bore")
+    p = _write(tmp_path, "[valve]\ncontrol_chamber_volume = -1e-7\n", "h2.toml")
+    _one_line_error(exo("params", str(p)), "valve.control_chamber_volume", "out of range")
+
+
+def test_existing_output_is_not_overwritten_without_force(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
+    _one_line_error(res, "--out", "--force")
+    assert (out / "keep.txt").read_text() == "precious"
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05", "--force")
+    assert res.returncode == 0, res.stderr
+    assert not (out / "keep.txt").exists()
+    assert json.loads((out / "summary.json").read_text())["status"] == "ok"
+    assert not list(tmp_path.glob(".run.*"))  # no temporary directories left
+
+
+def test_divergence_keeps_partial_results(tmp_path):
+    """A position loop gain far beyond 2 zeta omega_h of the hip drive makes the loop unstable: the run stops with
+    the state and time that went wrong and keeps what it computed."""
+    out = tmp_path / "div"
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0")
+    assert res.returncode == 1, res.stderr
+    assert "diverged" in res.stderr and "Traceback" not in res.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "diverged" and (out / "INCOMPLETE").exists()
+    assert s["divergence"]["time_s"] > 0 and s["divergence"]["state"]
+    data = np.load(out / "timeseries.npz")
+    assert data["time"][-1] <= s["divergence"]["time_s"] + 1e-9
+
+
+def _run_paper(out):
+    return exo("run", "scenarios/paper_walk.toml", "--out", str(out), "--set", "duration=0.3")
+
+
+def test_same_input_same_output_bit_for_bit_also_in_parallel(tmp_path):
+    first = _run_paper(tmp_path / "a")
+    assert first.returncode == 0, first.stderr
+    procs = [subprocess.Popen([sys.executable, "-m", "exo_mj", "run", "scenarios/paper_walk.toml", "--out",
+                               str(tmp_path / n), "--set", "duration=0.3"], cwd=REPO, env=ENV,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for n in ("b", "c")]
+    for p in procs:
+        assert p.wait(timeout=600) == 0
+    ref = np.load(tmp_path / "a" / "timeseries.npz")
+    for n in ("b", "c"):
+        other = np.load(tmp_path / n / "timeseries.npz")
+        assert set(ref.files) == set(other.files)
+        for key in ref.files:
+            assert np.array_equal(ref[key], other[key]), key

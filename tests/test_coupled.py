@@ -1,0 +1,106 @@
+"""Coupled stand-up with loads from the body (issue 4): tracking, statics, supply, balance, energy, convergence."""
+
+import numpy as np
+import pytest
+
+from exo_mj import scenario as scn
+from exo_mj import runner
+from exo_mj.runio import load_run
+
+SKIP = 0.2  # s: tracking metrics after the first 0.2 s (issue 4)
+
+
+def _scenario(*overrides):
+    sc = scn.load("scenarios/standup.toml", list(overrides))
+    sc["_source"] = "scenarios/standup.toml"
+    return sc
+
+
+@pytest.fixture(scope="module")
+def standup_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "standup"
+    summary, out, code = runner.run_scenario(_scenario(), out, video=False, progress=False)
+    assert code == 0, summary.get("error")
+    return summary, load_run(out)
+
+
+def test_all_cylinders_track_the_reference(standup_run):
+    summary, run = standup_run
+    t = run.time
+    for cyl in run.cylinders:
+        e = (run.channel(f"{cyl}.length") - run.channel(f"{cyl}.reference_length"))[t >= SKIP]
+        assert np.sqrt(np.mean(e**2)) <= 2e-3, cyl
+        assert np.abs(e).max() <= 5e-3, cyl
+        assert summary["cylinders"][cyl]["rms_tracking_error_m"] == pytest.approx(np.sqrt(np.mean(e**2)))
+
+
+def test_body_really_stands_up(standup_run):
+    """The pelvis rises by the kinematically expected amount (reference path from the model's kinematics)."""
+    _, run = standup_run
+    z = run.channel("pelvis_height")
+    z_ref = run.channel("pelvis_height_reference")
+    rise, rise_ref = z.max() - z[0], z_ref.max() - z_ref[0]
+    assert rise_ref > 0.3  # squat -> standing is a real rise
+    assert abs(rise - rise_ref) <= 0.02
+
+
+def test_supply_pressure_holds(standup_run):
+    _, run = standup_run
+    assert run.channel("supply_pressure").min() >= 0.8 * run.channel("pressure_setpoint").min()
+
+
+def test_balance_assistance_small(standup_run):
+    summary, run = standup_run
+    f = np.hypot(run.channel("balance_force_x"), run.channel("balance_force_z"))
+    weight = summary["total_weight_N"]
+    assert weight == pytest.approx(236.69 * 9.81, rel=1e-3)  # masses of models/README.md, default payload
+    assert np.sqrt(np.mean(f**2)) <= 0.10 * weight
+
+
+def test_energy_ledger_closes_and_pump_energy_is_p_times_q(standup_run):
+    summary, run = standup_run
+    assert abs(summary["energy_balance_residual"]) < 0.01
+    # pump.energy_J is the integral of supply pressure x pump flow: recompute from the time series
+    t = run.time
+    e = np.trapezoid(run.channel("supply_pressure") * run.channel("pump_flow"), t)
+    assert summary["pump"]["energy_J"] == pytest.approx(e, rel=0.01)
+    assert 0 < summary["efficiency"]["positive_work"] < summary["efficiency"]["absolute_work"] < 1
+
+
+def test_start_from_the_static_loads(standup_run):
+    """After the equilibrium start and settling, the big static loads (knees, ankles) are those of the squat's
+    statics (feet as the base, exo_mj.body.static_joint_torques) within 10 %."""
+    from exo_mj import body
+    from exo_mj import constants as C
+    import mujoco
+
+    _, run = standup_run
+    model = body.load_model(run.summary["model"], payload_kg=30.0, heel_support_m=0.35)
+    data = mujoco.MjData(model)
+    data.qpos[:] = run.qpos[0]
+    mujoco.mj_forward(model, data)
+    tau = body.static_joint_torques(model, qpos=run.qpos[0])
+    arms = body.moment_arms(model, data)
+    for i, cyl in enumerate(C.CYLINDERS):
+        if C.CYLINDER_TYPE[cyl] in ("knee", "ankle"):
+            expected = tau[C.CYLINDER_JOINT[cyl]] / arms[i]
+            assert run.channel(f"{cyl}.force")[0] == pytest.approx(expected, rel=0.10), cyl
+
+
+def test_convergence_halving_both_steps():
+    """Halving the body step and the hydraulic sub-step changes forces and joint angles < 2 % RMS of their range."""
+    runs = []
+    for dt, h in ((5e-4, 3.125e-5), (2.5e-4, 1.5625e-5)):
+        sc = _scenario(f"sim.body_timestep={dt}", f"sim.hydraulic_substep={h}", "sim.record_rate=500.0")
+        rec, hs, info, err = runner.simulate_body(sc)
+        assert err is None
+        runs.append(rec.channels())
+    a, b = runs
+    n = min(len(a["time"]), len(b["time"]))
+    np.testing.assert_allclose(a["time"][:n], b["time"][:n], atol=1e-9)
+    for key in a:
+        if key.endswith(".force") or (key.startswith("joint.") and key.endswith(".angle")):
+            ref = b[key][:n]
+            rng = ref.max() - ref.min()
+            err = np.sqrt(np.mean((a[key][:n] - ref) ** 2)) / rng
+            assert err < 0.02, f"{key}: {err:.4f}"

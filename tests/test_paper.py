@@ -1,0 +1,190 @@
+"""exo-mj paper: comparison tables from tiny synthetic run bundles (no simulation), plus one short real
+rk4-vs-merson check of paper_standup."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from exo_mj import compare
+from exo_mj import constants as C
+from exo_mj.runio import load_run, save_timeseries
+
+T_END = 3.0
+N = 3001
+PERIOD = 3.0
+
+
+def _bundle(path, forces, pump_power, useful, summary_extra=None, scenario_toml=None):
+    """Write a minimal run bundle: time, pump/useful power, per-cylinder channels, summary.json."""
+    path.mkdir(parents=True)
+    t = np.linspace(0.0, T_END, N)
+    ch = {"time": t, "pump_power": pump_power(t), "supply_pressure": np.full(N, 210e5)}
+    tot = np.zeros(N)
+    cyl = {}
+    for i, c in enumerate(C.CYLINDERS):
+        ch[f"{c}.force"] = forces(t, i)
+        ch[f"{c}.useful_power"] = useful(t, i)
+        tot += ch[f"{c}.useful_power"]
+        ch[f"{c}.length"] = 0.3 + 0.01 * np.sin(t)
+        ch[f"{c}.reference_length"] = ch[f"{c}.length"] + 1e-4 * (i + 1)
+        ch[f"{c}.p_a"] = np.full(N, 100e5 + i * 1e5)
+        ch[f"{c}.p_b"] = np.full(N, 50e5)
+        ch[f"{c}.spool"] = 1e-4 * np.sin(t)
+        cyl[c] = {"rms_tracking_error_m": 1e-4 * (i + 1), "max_tracking_error_m": 2e-4 * (i + 1),
+                  "peak_pressure_Pa": 100e5 + i * 1e5, "min_pressure_Pa": 50e5}
+    ch["useful_power"] = tot
+    save_timeseries(path / "timeseries.npz", ch, {k: "" for k in ch})
+    pos = float(sum(np.trapezoid(np.maximum(ch[f"{c}.useful_power"], 0), t) for c in C.CYLINDERS))
+    e_pump = float(np.trapezoid(ch["pump_power"], t))
+    summary = {"scenario": path.name, "status": "ok", "cylinders": cyl,
+               "efficiency": {"positive_work": pos / e_pump, "absolute_work": None},
+               "pump": {"energy_J": e_pump, "mean_power_W": e_pump / T_END, "min_supply_pressure_Pa": 210e5,
+                        "max_supply_pressure_Pa": 210e5},
+               "useful": {"mean_power_W": float(np.trapezoid(tot, t)) / T_END, "positive_mean_power_W": pos / T_END},
+               "energy_ledger_J": {"pump_energy": e_pump, "useful_work": float(np.trapezoid(tot, t)),
+                                   "throttling_PA": 0.5 * e_pump, "pilot_loss": 0.2 * e_pump},
+               "wall_time_s": 0.1, "sim_time_s": T_END}
+    summary.update(summary_extra or {})
+    (path / "summary.json").write_text(json.dumps(summary))
+    (path / "scenario.toml").write_text(scenario_toml or f"[motion]\nperiod = {PERIOD}\n\n[hydraulics]\n"
+                                                         "pressure_setpoint = 21000000.0\n")
+    return path
+
+
+AMP = 500.0
+F0 = {c: 1000.0 + 100.0 * i for i, c in enumerate(C.CYLINDERS)}
+
+
+def _prescribed_force(t, i):
+    return np.full_like(t, F0[C.CYLINDERS[i]])
+
+
+def _body_force(t, i):
+    return 0.5 * F0[C.CYLINDERS[i]] + AMP * np.sin(2 * math.pi * t)
+
+
+def _rise_power(t, i):
+    """Positive during the first half period, negative after: 100 W * sin(2 pi t / PERIOD)."""
+    return 100.0 * np.sin(2 * math.pi * t / PERIOD)
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    runs = tmp_path / "runs"
+    _bundle(runs / "paper_standup", _prescribed_force, lambda t: np.full_like(t, 4000.0), _rise_power)
+    _bundle(runs / "standup", _body_force, lambda t: np.full_like(t, 5000.0), _rise_power,
+            summary_extra={"balance_assistance": {"rms_fraction_of_weight": 0.25}})
+    return tmp_path, runs
+
+
+def _reviewer_stats(t, f, skip=compare.LOAD_SKIP_S):
+    m = t >= skip
+    return f[m].mean(), np.abs(f[m]).max(), np.sqrt(np.mean(f[m] ** 2))
+
+
+def test_signal_stats_of_a_known_sine():
+    t = np.linspace(0.0, 2.0, 20001)
+    f = 300.0 + 1000.0 * np.sin(2 * math.pi * 2.0 * t)
+    s = compare.signal_stats(t, f, t_min=0.0)
+    assert s["mean_N"] == pytest.approx(300.0, abs=0.1)
+    assert s["peak_N"] == pytest.approx(1300.0, rel=1e-6)
+    assert s["rms_N"] == pytest.approx(math.sqrt(300.0 ** 2 + 1000.0 ** 2 / 2), rel=1e-4)
+
+
+def test_tables_and_report_from_synthetic_runs(synthetic):
+    out, runs = synthetic
+    recs = {n: compare.record_for(n, runs / n) for n in ("paper_standup", "standup")}
+    comp = compare.build_report(out, recs)
+
+    # exact JSON keys
+    assert set(comp["modes"]) == {"standup", "walk"}
+    for mode in ("standup", "walk"):
+        for v in ("paper", "prescribed", "body"):
+            assert v in comp["modes"][mode]
+    for k in ("efficiency", "pump_mean_power_W", "useful_mean_power_W", "rms_tracking_error_m"):
+        assert k in comp["modes"]["standup"]["paper"]
+        assert k in comp["modes"]["standup"]["prescribed"]
+        assert k in comp["modes"]["standup"]["body"]
+    assert comp["modes"]["standup"]["paper"]["efficiency"] == 0.5
+    assert comp["modes"]["walk"]["paper"]["efficiency"] == 0.3
+    assert comp["modes"]["standup"]["paper"]["pump_mean_power_W"] is None
+    assert comp["modes"]["walk"]["prescribed"] is None and comp["modes"]["walk"]["body"] is None
+    for k in ("integrator_agreement", "sweeps", "findings", "loads"):
+        assert k in comp
+    on_disk = json.loads((out / "comparison.json").read_text())
+    assert set(on_disk) >= {"modes", "loads", "integrator_agreement", "sweeps", "findings"}
+
+    # Table A equals what a reviewer recomputes from the channels
+    pr, bo = load_run(runs / "paper_standup"), load_run(runs / "standup")
+    for c in C.CYLINDERS:
+        row = on_disk["loads"]["standup"][c]
+        assert set(row["prescribed"]) >= {"mean_N", "peak_N", "rms_N"}
+        for key, run in (("prescribed", pr), ("body", bo)):
+            mean, peak, rms = _reviewer_stats(run.time, run.channels[f"{c}.force"])
+            assert row[key]["mean_N"] == pytest.approx(mean, rel=1e-12)
+            assert row[key]["peak_N"] == pytest.approx(peak, rel=1e-12)
+            assert row[key]["rms_N"] == pytest.approx(rms, rel=1e-12)
+        # and the analytic values of the known signals (2.8 whole periods after the skip: small bias)
+        assert row["prescribed"]["mean_N"] == pytest.approx(F0[c])
+        assert row["body"]["peak_N"] == pytest.approx(0.5 * F0[c] + AMP, rel=1e-4)
+        assert row["ratio"]["rms"] == pytest.approx(row["body"]["rms_N"] / row["prescribed"]["rms_N"])
+        assert row["paper"]["mean_N"] == C.TABLE3_FORCE[C.CYLINDER_TYPE[c]]
+
+    # Table B: efficiency as the summary states it; rise-half efficiency from the time series
+    m = on_disk["modes"]["standup"]["prescribed"]
+    assert m["efficiency"] == pytest.approx(json.loads((runs / "paper_standup" / "summary.json").read_text())
+                                            ["efficiency"]["positive_work"])
+    # 10 cylinders x 100 W sin over the rise: 10 * 100 * 2 * (PERIOD/2) / pi J; pump 4000 W * PERIOD/2
+    rise = 10 * 100.0 * PERIOD / math.pi / (4000.0 * PERIOD / 2)
+    assert m["rise_half"]["efficiency"] == pytest.approx(rise, rel=1e-4)
+    assert m["lowering_half"]["efficiency"] == pytest.approx(0.0, abs=1e-9)
+    assert m["efficiency"] == pytest.approx(rise / 2, rel=1e-3)
+    assert m["rms_tracking_error_m"] == pytest.approx(1e-3)  # worst cylinder (index 9)
+    assert m["rms_tracking_error_mean_m"] == pytest.approx(np.mean([1e-4 * (i + 1) for i in range(10)]))
+    assert m["peak_chamber_pressure_Pa"] == pytest.approx(109e5)
+
+    f = on_disk["findings"]["standup"]["prescribed"]
+    assert f["traces_input"]["holds"] is True
+    assert f["efficiency_in_paper_range"]["holds"] is False
+    assert f["mode1_more_efficient_than_mode2"]["holds"] is None  # no walk runs
+
+    md = (out / "report.md").read_text()
+    html = (out / "report.html").read_text()
+    assert "Table A" in md and "Table B" in md and "left_hip_cyl" in md
+    assert "data:image/png;base64," in html and "<table>" in html
+    assert (out / "figures" / "loads_standup.png").is_file()
+    assert any(e["topic"] == "efficiency" and e["backed_by"] for e in on_disk["explanations"])
+
+
+def test_integrator_agreement_of_identical_and_perturbed_runs(synthetic):
+    _, runs = synthetic
+    a = load_run(runs / "paper_standup")
+    b = load_run(runs / "paper_standup")
+    ia = compare.integrator_agreement(a, b)
+    assert ia["max_normalised"] == 0.0 and ia["ok"]
+    c = "left_knee_cyl"
+    b.channels[f"{c}.p_a"] = b.channels[f"{c}.p_a"] + 1e5  # 1 bar on a 59 bar pressure range (50..109 bar)
+    ia = compare.integrator_agreement(a, b)
+    assert ia["quantities"]["pressure"]["normalised"] == pytest.approx(1e5 / 59e5)
+    assert ia["quantities"]["pressure"]["worst_channel"] == f"{c}.p_a"
+    assert not ia["ok"]
+
+
+def test_rk4_and_merson_agree_on_a_short_paper_standup(tmp_path):
+    """The one real check (a few seconds): 0.5 s of paper_standup, rk4 vs RK-Merson, within 0.5 % normalised."""
+    from exo_mj import runner
+    from exo_mj import scenario as scn
+
+    src = compare.REPO / "scenarios" / "paper_standup.toml"
+    runs = {}
+    for integ in ("rk4", "merson"):
+        sc = scn.load(src, ["duration=0.5", f"sim.integrator=\"{integ}\""])
+        sc["_source"] = str(src)
+        summary, out, code = runner.run_scenario(sc, tmp_path / integ, force=True, video=False, progress=False)
+        assert code == 0 and summary["status"] == "ok"
+        runs[integ] = load_run(out)
+    ia = compare.integrator_agreement(runs["rk4"], runs["merson"])
+    assert ia["max_normalised"] < compare.INTEGRATOR_LIMIT, ia
+    assert ia["efficiency_relative_diff"] < 0.01
