@@ -24,6 +24,11 @@ def _cmd_params(args):
     from exo_mj.hydraulics.params import describe, load_params
 
     params = load_params(args.file)
+    if args.toml:
+        from exo_mj.hydraulics.params import to_toml
+
+        print(to_toml(params), end="")
+        return 0
     rows = describe(params)
     if args.json:
         print(json.dumps([dict(section=s, name=n, value=v, unit=u, source=src, doc=d) for s, n, v, u, src, d in rows],
@@ -143,6 +148,7 @@ def build_parser():
     s = sub.add_parser("params", help="print the hydraulic parameters with units and sources")
     s.add_argument("file", nargs="?", default=None, help="parameter TOML (default: built-in defaults)")
     s.add_argument("--json", action="store_true")
+    s.add_argument("--toml", action="store_true", help="print as a parameter TOML file")
     s.set_defaults(func=_cmd_params)
 
     s = sub.add_parser("valve-step", help="spool step response (paper Fig. 12)")
@@ -207,6 +213,9 @@ def main(argv=None):
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -276,3 +276,13 @@ def test_static_equilibrium_start_holds_without_a_jolt():
     z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
     assert np.abs(z - z0).max() < 1e-6  # m, after 0.1 s
     assert abs(hs.y[M.PS] - hs.S[M.S_PSET]) < 4 * BAR  # within the regulator droop
+
+
+def test_committed_parameter_file_equals_the_defaults():
+    """models/hydraulics.toml is the generated listing of the defaults (`exo-mj params --toml`)."""
+    from exo_mj.hydraulics.params import to_toml
+    from exo_mj.scenario import REPO_ROOT
+
+    path = REPO_ROOT / "models" / "hydraulics.toml"
+    assert path.read_text() == to_toml()
+    assert load_params(path) == HydraulicParams()
