@@ -293,11 +293,15 @@ def simulate_prescribed(sc, progress=None):
         phase = np.array([0.0 if c.startswith("left") else math.pi for c in CYL])  # opposite sides 180 deg apart
         zmid = 0.5 * strokes
         zamp = m["walk_amplitude"] * strokes
-        i_d = solve_equilibrium(hs, zmid, np.zeros(10))
+        # input z = zmid - a cos(w t + ph): starts at rest; load P = A sin(w t + ph), in phase with the rod velocity,
+        # so it resists the motion as the stance/swing loads of walking do (the paper gives no phase)
+        z0 = zmid - zamp * np.cos(phase)
+        i_d = solve_equilibrium(hs, z0, np.zeros(10))
         hs.set_closed_loop(bias_current=i_d)
-        hs.set_reference(zmid, amp=zamp, omega=2 * math.pi * freq, phase=phase, t0=0.0)
+        hs.set_reference(zmid, amp=zamp, omega=2 * math.pi * freq, phase=phase - math.pi / 2, t0=0.0)
         hs.set_load(0.0, amp=amps, omega=2 * math.pi * freq, phase=phase)
-        desc = "paper mode 2: sine-law loads (2 Hz legs, 1 Hz arms), inputs and loads of opposite sides 180 deg apart"
+        desc = ("paper mode 2: sine-law loads (2 Hz legs, 1 Hz arms) in phase with the rod velocity, inputs and loads "
+                "of opposite sides 180 deg apart")
     info = {"stability": check_substep(hs, s["hydraulic_substep"], source=sc["_source"]),
             "lumped_mass_kg": masses.tolist(), "lumped_mass_source": mass_source, "reference": desc,
             "model": None, "total_weight_N": None, "warnings": {}, "hydraulic_states": hs.n_active_states}
