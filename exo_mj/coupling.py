@@ -41,10 +41,12 @@ class CoupledSimulation:
         params: HydraulicParams. reference: :class:`exo_mj.motion.Reference` on the body time grid.
         dt: body timestep (s). h: hydraulic sub-step (s). fidelity: "full" or "reduced".
         coupling: "mobility" or "explicit". balance_k, balance_c: (3,) pelvis spring / damper (x, z, pitch).
+        mobility_interval: body steps between re-measurements of the mobility A (a0 is measured every step).
     """
 
     def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
-                 balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None):
+                 balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None,
+                 mobility_interval=1):
         self.model = model
         model.opt.timestep = dt
         self.data = mujoco.MjData(model)
@@ -82,6 +84,8 @@ class CoupledSimulation:
         self.ctrl_hi = model.actuator_ctrlrange[self.act, 1].copy()
         self.ctrl_clips = 0
         self.time = 0.0  # reference time (s); negative during settling
+        self.mobility_interval = int(mobility_interval)  # body steps between refreshes of A
+        self._steps = 0
 
     # ------------------------------------------------------------------ setup
     def start(self, settle_time=0.0):
@@ -141,9 +145,10 @@ class CoupledSimulation:
         qd_ref = (self.ref.qpos[k + 1, self.root_qadr] - q_ref) / self.dt
         return self.kb * (q_ref - d.qpos[self.root_qadr]) + self.cb * (qd_ref - d.qvel[self.root_dofs])
 
-    def _mobility(self):
-        """Tendon accelerations a0 (10,) at the applied force and, for the mobility coupling, the constrained
-        tendon-space mobility A = dL''/dF (10 x 10, 1/kg) by finite differences of the forward dynamics."""
+    def _mobility(self, refresh=True):
+        """Tendon accelerations a0 (10,) at the applied force and, for the mobility coupling (when ``refresh``), the
+        constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) by finite differences of the forward
+        dynamics."""
         m, d = self.model, self.data
         mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
         J = self._jac[self.ten]
@@ -153,7 +158,7 @@ class CoupledSimulation:
         self._jac_prev[:] = J
         qacc0 = d.qacc.copy()
         a0 = J @ qacc0 + jdot_qdot
-        if self.coupling == "mobility":
+        if self.coupling == "mobility" and refresh:
             dq = self._dqacc
             for j in range(10):
                 a = self.act[j]
@@ -178,7 +183,8 @@ class CoupledSimulation:
         mujoco.mj_checkVel(m, d)
         mujoco.mj_forward(m, d)
         vel = d.ten_velocity[self.ten]
-        a0 = self._mobility()
+        a0 = self._mobility(refresh=self._steps % self.mobility_interval == 0)
+        self._steps += 1
         idx_z, idx_v = self._idx_z, self._idx_v
         hs.y[idx_z] = d.ten_length[self.ten] - self.l_min
         hs.y[idx_v] = vel

@@ -162,7 +162,8 @@ def simulate_body(sc, progress=None):
     params = _params(sc)
     sim = CoupledSimulation(model, params, ref, dt, h, fidelity=s["fidelity"], coupling=s["coupling"],
                             balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
-                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"])
+                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"],
+                            mobility_interval=s["mobility_interval"])
     sim.prepare()
     stability = check_substep(sim.hs, h, source=sc["_source"])  # before any stepping: refuse unstable steps
     sim.settle(s["settle_time"])
