@@ -104,3 +104,21 @@ def test_convergence_halving_both_steps():
             rng = ref.max() - ref.min()
             err = np.sqrt(np.mean((a[key][:n] - ref) ** 2)) / rng
             assert err < 0.02, f"{key}: {err:.4f}"
+
+
+def test_run_bundle_with_a_small_video(tmp_path):
+    import imageio.v3 as iio
+
+    sc = _scenario("duration=0.5", "video.width=160", "video.height=120", "video.fps=10")
+    summary, out, code = runner.run_scenario(sc, tmp_path / "v", progress=False)
+    assert code == 0
+    for name in ("summary.json", "timeseries.npz", "scenario.toml", "video.mp4", "plots/displacement.png",
+                 "plots/power.png"):
+        assert (out / name).is_file(), name
+    frames = iio.imread(out / "video.mp4")
+    assert abs(len(frames) - 10 * 0.5) <= 1
+    assert frames.shape[1:3] == (120, 160)
+    assert np.abs(frames[-1].astype(float) - frames[0].astype(float)).mean() > 0.5  # the body and cursor moved
+    # the saved scenario reloads to the same resolved scenario
+    again = scn.load(out / "scenario.toml")
+    assert again["video"]["fps"] == 10 and again[""]["duration"] == 0.5
