@@ -396,22 +396,25 @@ def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, soluti
     sol = solve_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow) if solution is None else solution
     pl = _Planar(model)
     t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
-    phase = (t / stride_time + 1e-9) % 1.0
-    q = walk_angles(model, phase, sol.pitch, sol.ankle_offset, arm_swing, elbow)
-    (lh, lt), (rh, rt) = pl.feet(q)[0]
     ax, az, ap = _root_adr(model)
     q0 = body.keyframe_qpos(model, "walk_start")
-    lowest = np.min(np.stack([lh[:, 1], lt[:, 1], rh[:, 1], rt[:, 1]]), axis=0)
-    q[:, az] = -lowest - model.body_pos[model.body("pelvis").id][2]  # root_z = 0: pelvis frame at its body pos
     # heel strikes every half cycle, the step being the heel-to-heel distance at heel strike
     q_hs = walk_angles(model, np.array([0.0]), sol.pitch, sol.ankle_offset, arm_swing, elbow)
     (h0, _), (h1, _) = pl.feet(q_hs)[0]
     step = float(h0[0, 0] - h1[0, 0])
-    n_step = np.floor(t / (0.5 * stride_time) + 1e-9)
-    left_leads = n_step % 2 == 0
-    heel_rel = np.where(left_leads, lh[:, 0], rh[:, 0])
-    x_heel = float(q0[ax] + h0[0, 0]) + n_step * step
-    q[:, ax] = x_heel - heel_rel
+    q = np.empty((len(t), model.nq))
+    chunk = 4096  # the vectorised kinematics use ~5 kB per sample: bound the temporaries of long walks
+    for a in range(0, len(t), chunk):
+        tc = t[a:a + chunk]
+        phase = (tc / stride_time + 1e-9) % 1.0
+        qc = walk_angles(model, phase, sol.pitch, sol.ankle_offset, arm_swing, elbow)
+        (lh, lt), (rh, rt) = pl.feet(qc)[0]
+        lowest = np.min(np.stack([lh[:, 1], lt[:, 1], rh[:, 1], rt[:, 1]]), axis=0)
+        qc[:, az] = -lowest - model.body_pos[model.body("pelvis").id][2]  # root_z = 0: pelvis frame at its body pos
+        n_step = np.floor(tc / (0.5 * stride_time) + 1e-9)
+        heel_rel = np.where(n_step % 2 == 0, lh[:, 0], rh[:, 0])
+        qc[:, ax] = float(q0[ax] + h0[0, 0]) + n_step * step - heel_rel
+        q[a:a + chunk] = qc
     lengths = body.joint_reference_to_lengths(model, q)
     return Reference(t, q, lengths, f"level walking, stride {stride_time} s, step {step:.3f} m, gait table "
                      f"hydraulics-data.md §6.2 (hip, knee; ankle + stance corrections), solved pelvis pitch")

@@ -23,6 +23,9 @@ from exo_mj.units import BAR, MA, MM  # noqa: E402
 DPI = 120
 
 
+MAX_PLOT_POINTS = 6000  # samples per curve
+
+
 def make_plots(run_dir, out_dir=None):
     """Write the standard PNG plots of a run.
 
@@ -40,6 +43,11 @@ def make_plots(run_dir, out_dir=None):
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else run.path / "plots"
     out.mkdir(parents=True, exist_ok=True)
+    n = len(run.time)
+    if n > MAX_PLOT_POINTS:
+        # long runs: every k-th sample is plenty for a figure and keeps matplotlib's memory and time bounded
+        idx = np.arange(0, n, int(np.ceil(n / MAX_PLOT_POINTS)))
+        run.channels = {k: v[idx] for k, v in run.channels.items()}
     t = run.time - run.time[0]
 
     # Each maker returns a Figure, or None when the run lacks its channels.
