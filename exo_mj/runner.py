@@ -126,6 +126,15 @@ class BoundsCheck:
         return None if name.startswith("pump.") else name.split(".")[0]
 
 
+def setpoint_schedule(sc):
+    """p_set(t) (Pa) of the remote regulator, or None for a constant setpoint."""
+    hy = sc["hydraulics"]
+    if not hy["setpoint_times"]:
+        return None
+    times, values = np.array(hy["setpoint_times"]), np.array(hy["setpoint_values"])
+    return lambda t: float(np.interp(t, times, values))
+
+
 def _params(sc):
     path = scn.resolve_path(sc["hydraulics"]["params"])
     params = load_params(path if path.is_file() else None)
@@ -178,6 +187,7 @@ def simulate_body(sc, progress=None):
     root_x = model.jnt_qposadr[model.joint("root_x").id]
     error = None
     check = BoundsCheck(hs)
+    schedule = setpoint_schedule(sc)
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
     try:
@@ -202,6 +212,8 @@ def simulate_body(sc, progress=None):
                     progress.update(sim.time)
             if step == n_steps:
                 break
+            if schedule is not None:
+                hs.set_pressure_setpoint(schedule(sim.time))
             sim.step()
     except SimulationDiverged as exc:
         error = ("diverged", exc)
@@ -313,6 +325,7 @@ def simulate_prescribed(sc, progress=None):
     rec = Recorder(n + 1, with_body=False)
     error = None
     check = BoundsCheck(hs)
+    schedule = setpoint_schedule(sc)
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
     integrate = (lambda: hs.step_rk4(dt, s["hydraulic_substep"])) if s["integrator"] == "rk4" else \
@@ -331,6 +344,8 @@ def simulate_prescribed(sc, progress=None):
                 progress.update(hs.t)
             if k == n:
                 break
+            if schedule is not None:
+                hs.set_pressure_setpoint(schedule(hs.t))
             integrate()
     except SimulationDiverged as exc:
         error = ("diverged", exc)

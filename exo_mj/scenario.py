@@ -79,6 +79,10 @@ SCHEMA = {
         "params": _k("str", "models/hydraulics.toml", doc="parameter TOML (relative to the repository root)"),
         "pressure_setpoint": _k("float", 210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
                                 lo_open=False),
+        "setpoint_times": _k("floats", [], "s", 0.0, 1e4, "remote regulator (paper Fig. 4b): times of the setpoint "
+                             "schedule (empty: constant pressure_setpoint)", lo_open=False),
+        "setpoint_values": _k("floats", [], "Pa", 20e5, 210e5, "setpoints at setpoint_times, 20-210 bar, "
+                              "linearly interpolated", lo_open=False),
         "amplifier": _k("str", "current", doc="servo amplifier type", choices=("current", "voltage")),
         "loop_gain": _k("float", 15.0, "1/s", 0.0, 1000.0, "position loop gain"),
     },
@@ -153,6 +157,12 @@ def validate(data, source):
         else:
             allowed = list(SCHEMA[""]) + [s for s in SCHEMA if s]
             raise InputError(source, key, f"unknown key; allowed: {', '.join(allowed)}")
+    hy = out["hydraulics"]
+    if len(hy["setpoint_times"]) != len(hy["setpoint_values"]):
+        raise InputError(source, "hydraulics.setpoint_values", f"needs one value per setpoint_times entry "
+                         f"({len(hy['setpoint_times'])}), got {len(hy['setpoint_values'])}")
+    if any(b <= a for a, b in zip(hy["setpoint_times"], hy["setpoint_times"][1:])):
+        raise InputError(source, "hydraulics.setpoint_times", "must be strictly increasing")
     sim = out["sim"]
     if sim["hydraulic_substep"] > sim["body_timestep"]:
         raise InputError(source, "sim.hydraulic_substep", f"must not exceed sim.body_timestep "
@@ -188,16 +198,19 @@ def load(path, overrides=()):
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, "<toml>", f"not valid TOML: {exc}") from None
     sc = validate(raw, str(path))
+    if not overrides:
+        return sc
     nested = to_toml_dict(sc)
     for text in overrides:
         sec, key, value = parse_override(text)
         if sec:
-            nested.setdefault(sec, {})[key] = value
+            if not isinstance(nested.get(sec), dict):
+                raise InputError("command line", f"--set {text}", f"unknown section {sec!r}; allowed: "
+                                 f"{', '.join(s for s in SCHEMA if s)}")
+            nested[sec][key] = value
         else:
             nested[key] = value
-        sc = validate(nested, f"{path} (--set {text})")
-        nested = to_toml_dict(sc)
-    return sc
+    return validate(nested, f"{path} (with --set)")
 
 
 def to_toml_dict(sc):

@@ -114,3 +114,35 @@ def test_same_input_same_output_bit_for_bit_also_in_parallel(tmp_path):
         assert set(ref.files) == set(other.files)
         for key in ref.files:
             assert np.array_equal(ref[key], other[key]), key
+
+
+def test_remote_setpoint_changes_during_a_run(tmp_path):
+    """Paper Fig. 4b: the regulator setting follows a schedule; the supply follows within the droop."""
+    out = tmp_path / "sched"
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=1.0",
+              "--set", "hydraulics.setpoint_times=[0.0, 0.3, 0.4]", "--set",
+              "hydraulics.setpoint_values=[210e5, 210e5, 150e5]")
+    assert res.returncode == 0, res.stderr
+    data = np.load(out / "timeseries.npz")
+    t, p, s = data["time"], data["supply_pressure"], data["pressure_setpoint"]
+    assert s[t <= 0.3].min() == 210e5 and s[t > 0.401].max() == 150e5  # recorded: the setting of the last step
+    assert np.abs(p[t >= 0.7] - 150e5).max() < 4e5  # within the 4 bar regulator droop
+
+
+def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "int"
+    proc = subprocess.Popen([sys.executable, "-m", "exo_mj", "run", "scenarios/paper_walk.toml", "--out", str(out),
+                             "--set", "duration=60.0"], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # past the start-up, inside the time loop
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted" and (out / "INCOMPLETE").exists()
+    data = np.load(out / "timeseries.npz")
+    assert 0 < data["time"][-1] < 60.0

@@ -286,3 +286,14 @@ def test_committed_parameter_file_equals_the_defaults():
     path = REPO_ROOT / "models" / "hydraulics.toml"
     assert path.read_text() == to_toml()
     assert load_params(path) == HydraulicParams()
+
+
+def test_voltage_driven_coil_is_slower_than_current_drive():
+    """(2.1): with voltage drive the coil's L/R lag (2.4 ms) adds to the spool response (hydraulics-data.md §1.5:
+    t90 4.2 -> 8.2 ms at 210 bar); the steady spool position is the same."""
+    from exo_mj.hydraulics.params import Amplifier
+
+    cur = E.valve_step(210 * BAR, duration=0.04)
+    volt = E.valve_step(210 * BAR, params=HydraulicParams(amplifier=Amplifier(drive="voltage")), duration=0.04)
+    assert volt["t90_s"] > cur["t90_s"] + 1.5e-3
+    assert volt["final_spool_m"] == pytest.approx(cur["final_spool_m"], rel=0.01)
