@@ -7,8 +7,9 @@ import time
 class Progress:
     """Progress of a simulated interval: ``update(t_sim)``; shows %, simulated time and the real-time factor."""
 
-    def __init__(self, label, total, stream=None, min_interval=0.25):
+    def __init__(self, label, total, stream=None, min_interval=0.25, unit="s"):
         self.label = label
+        self.unit = unit
         self.total = float(total)
         self.stream = stream or sys.stderr
         self.tty = getattr(self.stream, "isatty", lambda: False)()
@@ -28,7 +29,10 @@ class Progress:
         wall = now - self.start
         rtf = done / wall if wall > 0 else 0.0
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        msg = f"{self.label} [{bar}] {100 * frac:5.1f} %  t = {done:.2f}/{self.total:.2f} s  {rtf:.2f}x real time"
+        if self.unit == "s":
+            msg = f"{self.label} [{bar}] {100 * frac:5.1f} %  t = {done:.2f}/{self.total:.2f} s  {rtf:.2f}x real time"
+        else:
+            msg = f"{self.label} [{bar}] {100 * frac:5.1f} %  {done:.0f}/{self.total:.0f} {self.unit}  {rtf:.1f} {self.unit}/s"
         if self.tty:
             self.stream.write("\r" + msg)
         else:

@@ -508,7 +508,7 @@ def _render_progress():
 
     def cb(done, total):
         if p["bar"] is None:
-            p["bar"] = Progress("video", total)
+            p["bar"] = Progress("video", total, unit="frames")
         p["bar"].update(done, force=done >= total)
 
     return cb
@@ -526,9 +526,9 @@ def run_command(args):
 
 
 def format_summary(s, out):
-    lines = [f"{s['scenario']} ({s['mode']}): status {s['status']}, {s['sim_time_s']:.2f} s simulated in "
-             f"{s['wall_time_s']:.1f} s ({s['realtime_factor'] or 0:.2f}x real time), {s['hydraulic_states']} "
-             f"hydraulic states"]
+    lines = [f"{s['scenario']} ({s['mode']}): status {s['status']}, {s['sim_time_s']:.2f} s simulated, "
+             f"{s['realtime_factor'] or 0:.2f}x real time in the time loop ({s['wall_time_s']:.1f} s wall with "
+             f"start-up), {s['hydraulic_states']} hydraulic states"]
     lines.append(f"  pump: mean power {(s['pump']['mean_power_W'] or 0) / 1e3:.2f} kW, min supply "
                  f"{s['pump']['min_supply_pressure_Pa'] / 1e5:.1f} bar; efficiency (positive work) "
                  f"{(s['efficiency']['positive_work'] or 0) * 100:.1f} %, ledger residual "
