@@ -17,7 +17,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
 
 from exo_mj import body, motion, runner  # noqa: E402
 from exo_mj import scenario as scn  # noqa: E402

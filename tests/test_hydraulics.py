@@ -65,10 +65,8 @@ def test_compiled_rhs_equals_python_twin_on_random_states():
         g1, g2 = np.zeros(M.NOG), np.zeros(M.NOG)
         M.rhs(0.3, y, hs.G, hs.S, hs.D, hs.U, hs.A, d1, o1, g1)
         M.rhs.py_func(0.3, y, hs.G, hs.S, hs.D, hs.U, hs.A, d2, o2, g2)
-        scale = np.maximum(np.abs(d1), 1e-300)
         assert np.max(np.abs(d1 - d2) / (np.abs(d1).max())) < 1e-12
         np.testing.assert_allclose(o1, o2, rtol=1e-12, atol=1e-9)
-        del scale
 
 
 def test_mass_conservation_at_every_node_on_random_states():
@@ -229,8 +227,6 @@ def test_energy_ledger_closes_on_paper_standup_loads():
     # the compression term integrates to the change of V p^2 / (2 beta) up to the moving-wall correction
     assert books["compression_storage"] == pytest.approx(hs.stored_energy() - e0, abs=0.02 * books["pump_energy"])
     # every cylinder traced its reference
-    for i in range(10):
-        _, O, _ = hs.evaluate()
     z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
     assert np.all(np.abs(z - z0) < 0.01)  # back at the start after one period
 

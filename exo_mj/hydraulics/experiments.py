@@ -15,6 +15,7 @@ from exo_mj.hydraulics.params import HydraulicParams
 
 
 def _single_valve(params, supply_pressure, fidelity="full"):
+    """One valve on a blocked cylinder, fed by the pump at ``supply_pressure`` (Pa), current 0."""
     p = params or HydraulicParams()
     hs = HydraulicSystem(p, drive_types=("knee",), drive_names=("valve",), fidelity=fidelity)
     hs.set_pressure_setpoint(supply_pressure)
@@ -156,12 +157,7 @@ def pump_step(setpoint, load_flow, params=None, duration=0.5, dt=1e-4, h=5e-6, t
     Returns dict: time, supply_pressure, dip_Pa (setpoint minus minimum), recovery_time_s (after the step, to stay
     within 1 % of the final value), steady_state_error_Pa (final minus setpoint), final_pressure_Pa.
     """
-    p = params or HydraulicParams()
-    hs = HydraulicSystem(p, drive_types=("knee",), drive_names=("valve",))
-    hs.set_pressure_setpoint(setpoint)
-    hs.y[:] = hs.rest_state()
-    hs.block_rods()
-    hs.set_open_loop_current(0.0)
+    hs = _single_valve(params, setpoint)
     settle(hs, 0.3, h=h)
     n = int(round(duration / dt))
     t = np.arange(n + 1) * dt
@@ -186,12 +182,7 @@ def pump_step(setpoint, load_flow, params=None, duration=0.5, dt=1e-4, h=5e-6, t
 
 def pump_loop_eigenvalues(setpoint, params=None, load_flow=0.0):
     """Eigenvalues (1/s) of the linearised pump + regulator loop (6 pump states) at a settled operating point."""
-    p = params or HydraulicParams()
-    hs = HydraulicSystem(p, drive_types=("knee",), drive_names=("valve",))
-    hs.set_pressure_setpoint(setpoint)
-    hs.y[:] = hs.rest_state()
-    hs.block_rods()
-    hs.set_open_loop_current(0.0)
+    hs = _single_valve(params, setpoint)
     hs.S[M.S_QLOAD] = load_flow
     settle(hs, 0.5, h=5e-6)
     J = hs.jacobian()

@@ -376,7 +376,7 @@ def _clamp_pressures(y, n, pcav, clamps):
     for i in range(n):
         b = NPUMP + NDRV * i
         for k in range(4):
-            idx = b + (PY1, PY2, PA, PB)[k]
+            idx = b + _DRIVE_PRESSURES[k]
             if y[idx] < pcav:
                 y[idx] = pcav
                 clamps[2 + 4 * i + k] += 1

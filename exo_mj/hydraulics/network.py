@@ -392,8 +392,7 @@ class HydraulicSystem:
                        "throttling": Ld[i, M.O_PPA] + Ld[i, M.O_PAT] + Ld[i, M.O_PPB] + Ld[i, M.O_PBT],
                        "throttling_edges": {"PA": Ld[i, M.O_PPA], "AT": Ld[i, M.O_PAT], "PB": Ld[i, M.O_PPB],
                                             "BT": Ld[i, M.O_PBT]},
-                       "pilot_loss": Ld[i, M.O_PPILOT], "leakage_loss": Ld[i, M.O_PLEAK],
-                       "abs_work_estimate": None}
+                       "pilot_loss": Ld[i, M.O_PPILOT], "leakage_loss": Ld[i, M.O_PLEAK]}
                 for i, name in enumerate(self.drive_names)}
 
     def stored_energy(self, y=None):
