@@ -363,15 +363,17 @@ def format_check_model(d):
 # ---------------------------------------------------------------------------------------------------------------
 # Rendering aid
 # ---------------------------------------------------------------------------------------------------------------
-def add_cylinder_geoms(model, data, scene, barrel_rgba=(0.8, 0.18, 0.1, 1.0), rod_rgba=(0.85, 0.87, 0.9, 1.0)):
+def add_cylinder_geoms(model, data, scene, barrel_rgba=(0.8, 0.18, 0.1, 1.0), rod_rgba=(0.85, 0.87, 0.9, 1.0),
+                       barrel_rgbas=None):
     """Append a barrel and a rod capsule per cylinder to an :class:`mujoco.MjvScene` (after ``update_scene``).
 
     The tendon itself is drawn as one capsule; this draws the barrel (from the base site, length stroke +
     dead_length / 2, radius bore / 2 + 4 mm wall) and the rod (from the rod site into the barrel, radius rod / 2) so
-    that the extension is visible in videos. Returns the number of geoms added (stops when the scene is full).
+    that the extension is visible in videos. ``barrel_rgbas`` (10 x 4) colours each barrel (e.g. by its force).
+    Returns the number of geoms added (stops when the scene is full).
     """
     added = 0
-    for name in C.CYLINDERS:
+    for i, name in enumerate(C.CYLINDERS):
         g = C.CYLINDER_GEOMETRY[C.CYLINDER_TYPE[name]]
         p0 = data.site_xpos[model.site(f"{name}_base").id]
         p1 = data.site_xpos[model.site(f"{name}_rod").id]
@@ -381,7 +383,8 @@ def add_cylinder_geoms(model, data, scene, barrel_rgba=(0.8, 0.18, 0.1, 1.0), ro
         u = (p1 - p0) / length
         barrel_end = p0 + u * min(length, g["stroke"] + 0.5 * g["dead_length"])
         rod_start = p0 + u * min(length, 0.5 * g["dead_length"])
-        for a, b, radius, rgba in ((p0, barrel_end, 0.5 * g["bore"] + 0.004, barrel_rgba),
+        barrel = barrel_rgba if barrel_rgbas is None else barrel_rgbas[i]
+        for a, b, radius, rgba in ((p0, barrel_end, 0.5 * g["bore"] + 0.004, barrel),
                                    (rod_start, p1, 0.5 * g["rod"], rod_rgba)):
             if scene.ngeom >= scene.maxgeom:
                 return added

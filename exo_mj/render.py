@@ -26,6 +26,8 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from exo_mj import body  # noqa: E402
+from exo_mj import constants as C  # noqa: E402
 from exo_mj.errors import InputError  # noqa: E402
 from exo_mj.runio import load_run  # noqa: E402
 from exo_mj.units import BAR  # noqa: E402
@@ -95,6 +97,12 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         model.tendon_width[tid] = max(model.tendon_width[tid], MIN_TENDON_WIDTH)
     force_scale = max((np.abs(f).max() for _, f in tendons), default=0.0) or 1.0
 
+    # the exoskeleton's cylinders are drawn as barrel + rod (coloured by force) when the model has their sites
+    try:
+        [model.site(f"{c}_{end}") for c in C.CYLINDERS for end in ("base", "rod")]
+        cyl_forces = [run.channel(f"{c}.force") for c in C.CYLINDERS]
+    except (KeyError, InputError):
+        cyl_forces = None
     opt = mujoco.MjvOption()
     opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
     data = mujoco.MjData(model)
@@ -118,6 +126,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
                     # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
                     mujoco.mj_forward(model, data)
                     renderer.update_scene(data, camera=camera, scene_option=opt)
+                    if cyl_forces is not None:
+                        rgbas = [_force_rgba(np.interp(t, run.time, f) / force_scale) for f in cyl_forces]
+                        body.add_cylinder_geoms(model, data, renderer.scene, barrel_rgbas=rgbas)
                     frame[:view_h] = renderer.render()
                     if chart is not None:
                         frame[view_h:] = chart.draw(t)
