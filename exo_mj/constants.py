@@ -38,7 +38,7 @@ ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 #: bore = piston diameter, rod = rod diameter, dead_length = pin-to-pin length minus stroke at full retraction.
 CYLINDER_GEOMETRY = {
     "knee": dict(bore=0.025, rod=0.012, stroke=0.22, dead_length=0.10),
-    "hip": dict(bore=0.025, rod=0.012, stroke=0.24, dead_length=0.10),
+    "hip": dict(bore=0.032, rod=0.016, stroke=0.24, dead_length=0.10),
     "ankle": dict(bore=0.025, rod=0.012, stroke=0.14, dead_length=0.09),
     "shoulder": dict(bore=0.025, rod=0.012, stroke=0.16, dead_length=0.09),
     "elbow": dict(bore=0.020, rod=0.010, stroke=0.15, dead_length=0.09),

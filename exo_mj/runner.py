@@ -21,6 +21,7 @@ from exo_mj import constants as C
 from exo_mj import scenario as scn
 from exo_mj.errors import InputError, SimulationDiverged
 from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.equilibrium import EquilibriumError
 from exo_mj.hydraulics.params import load_params, params_from_dict
 from exo_mj.progress import Progress
 from exo_mj.runio import save_timeseries
@@ -173,7 +174,10 @@ def simulate_body(sc, progress=None):
                             balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
                             pressure_setpoint=sc["hydraulics"]["pressure_setpoint"],
                             mobility_interval=s["mobility_interval"])
-    sim.prepare()
+    try:
+        sim.prepare()
+    except EquilibriumError as exc:
+        raise InputError(sc["_source"], "start posture", f"the hydraulics cannot hold the start posture: {exc}") from None
     stability = check_substep(sim.hs, h, source=sc["_source"])  # before any stepping: refuse unstable steps
     sim.settle(s["settle_time"])
     info = {"stability": stability,

@@ -415,7 +415,7 @@
   </worldbody>
 
   <tendon>
-    <!-- hip: bore 25 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
+    <!-- hip: bore 32 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
     <spatial name="left_hip_cyl" class="cyl" range="0.34 0.58">
       <site site="left_hip_cyl_base"/>
       <site site="left_hip_cyl_rod"/>
@@ -430,7 +430,7 @@
       <site site="left_ankle_cyl_base"/>
       <site site="left_ankle_cyl_rod"/>
     </spatial>
-    <!-- hip: bore 25 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
+    <!-- hip: bore 32 mm, stroke 0.24 m; range = [stroke + dead length, + stroke] -->
     <spatial name="right_hip_cyl" class="cyl" range="0.34 0.58">
       <site site="right_hip_cyl_base"/>
       <site site="right_hip_cyl_rod"/>
@@ -469,10 +469,10 @@
 
   <actuator>
     <!-- drive order = exo_mj.constants.CYLINDERS; ctrlrange = +-pi/4 bore^2 x 210 bar (cap side) -->
-    <motor name="left_hip_cyl" class="hydraulic" tendon="left_hip_cyl" ctrlrange="-10308.35089 10308.35089"/>
+    <motor name="left_hip_cyl" class="hydraulic" tendon="left_hip_cyl" ctrlrange="-16889.20211 16889.20211"/>
     <motor name="left_knee_cyl" class="hydraulic" tendon="left_knee_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="left_ankle_cyl" class="hydraulic" tendon="left_ankle_cyl" ctrlrange="-10308.35089 10308.35089"/>
-    <motor name="right_hip_cyl" class="hydraulic" tendon="right_hip_cyl" ctrlrange="-10308.35089 10308.35089"/>
+    <motor name="right_hip_cyl" class="hydraulic" tendon="right_hip_cyl" ctrlrange="-16889.20211 16889.20211"/>
     <motor name="right_knee_cyl" class="hydraulic" tendon="right_knee_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="right_ankle_cyl" class="hydraulic" tendon="right_ankle_cyl" ctrlrange="-10308.35089 10308.35089"/>
     <motor name="left_shoulder_cyl" class="hydraulic" tendon="left_shoulder_cyl" ctrlrange="-10308.35089 10308.35089"/>

@@ -48,33 +48,46 @@ def solve_equilibrium(hs, rod_positions, loads, tol=1e-10, max_rounds=6):
     scale = np.array((v.rated_current, 1e-4, 1e-2, ps_scale, ps_scale, 1e-7, 1e-4, ps_scale, ps_scale))
     i_d = np.zeros(n)
     t = hs.t
-    for _ in range(max_rounds):
+    for rnd in range(max_rounds):
         ps_before = y[M.PS]
         for i in range(n):
             b = hs.drive_index(i, 0)
             idx = b + np.array(_DRIVE_UNKNOWNS)
             c = hs.cylinders[i]
-            # initial guess: force balance with p_a + p_b split around half supply
-            if not np.isfinite(y[idx]).all() or abs(y[b + M.XS]) > v.rated_stroke:
-                y[idx] = 0.0
-            x0 = np.append(y[idx] / scale, i_d[i] / v.rated_current)
 
-            def resid(u, i=i, idx=idx, b=b):
+            def resid(u, i=i, idx=idx, c=c):
                 y[idx] = u[:-1] * scale
                 hs.U[i, M.U_IBIAS] = u[-1] * v.rated_current
                 dydt, O, _ = hs.evaluate(t, y)
                 r = dydt[idx] * _rate_scale(scale)
                 return np.append(r, O[i, M.O_FROD] / max(c.max_force(ps_scale), 1.0))
 
-            if np.allclose(x0[:-1], 0.0):
-                pa0 = (loads[i] + 0.5 * ps_scale * c.area_b) / (c.area_a + c.area_b)
-                pa0 = min(max(pa0, 0.05 * ps_scale), 0.95 * ps_scale)
-                x0[3] = x0[4] = 0.5
-                x0[7] = pa0 / ps_scale
-                x0[8] = (pa0 * c.area_a - loads[i]) / c.area_b / ps_scale
-            sol = optimize.root(resid, x0, method="hybr", tol=tol)
-            resid(sol.x)
-            if not np.all(np.abs(resid(sol.x)) < 1e-6):
+            def solve(load, x0):
+                hs.U[i, M.U_L0] = load
+                sol = optimize.root(resid, x0, method="hybr", tol=tol)
+                if not np.all(np.abs(resid(sol.x)) < 1e-6):
+                    # Powell's hybrid method can stall on the steep pressure gain near a closed edge
+                    sol = optimize.root(resid, sol.x if np.isfinite(sol.x).all() else x0, method="lm", tol=tol)
+                return sol, bool(np.all(np.abs(resid(sol.x)) < 1e-6))
+
+            def guess(load):
+                # the blocked underlapped bridge that carries the load, pilots at half supply, no current
+                xs0, pa0, pb0 = _bridge_guess(v.underlap, ps_scale, c, load)
+                g = np.zeros(len(idx) + 1)
+                g[3] = g[4] = 0.5 * y[M.PS] / ps_scale
+                g[5], g[7], g[8] = xs0 / scale[5], pa0 / ps_scale, pb0 / ps_scale
+                return g
+
+            x0 = guess(loads[i]) if rnd == 0 else np.append(y[idx] / scale, i_d[i] / v.rated_current)
+            sol, ok = solve(loads[i], x0)
+            if not ok:  # continuation in the load from the unloaded drive
+                x = guess(0.0)
+                for frac in np.linspace(0.0, 1.0, 9):
+                    sol, ok = solve(frac * loads[i], x)
+                    if not ok:
+                        break
+                    x = sol.x
+            if not ok:
                 raise EquilibriumError(f"drive {hs.drive_names[i]}: no static equilibrium found "
                                        f"(load {loads[i]:.0f} N at z = {z[i]:.4f} m): {sol.message}")
             i_d[i] = sol.x[-1] * v.rated_current
@@ -84,6 +97,28 @@ def solve_equilibrium(hs, rod_positions, loads, tol=1e-10, max_rounds=6):
     hs.U[:, M.U_KPON] = saved_kp
     hs.U[:, M.U_IBIAS] = saved_ib
     return i_d
+
+
+def _bridge_guess(u0, ps, cyl, load):
+    """Spool offset and chamber pressures of the blocked underlapped bridge that carry ``load`` (N).
+
+    With equal edges, no flow through a blocked port means (u0 + x)^2 (p_s - p_A) = (u0 - x)^2 p_A, and the mirror
+    for B; the force p_A A_A - p_B A_B rises monotonically with x in (-u0, u0): bisection.
+    """
+    def pressures(x):
+        ra = ((u0 + x) / (u0 - x)) ** 2
+        return ps * ra / (1 + ra), ps / (1 + ra)  # p_A, p_B (p_B mirrors p_A)
+
+    lo, hi = -0.999 * u0, 0.999 * u0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        pa, pb = pressures(mid)
+        if pa * cyl.area_a - pb * cyl.area_b < load:
+            lo = mid
+        else:
+            hi = mid
+    x = 0.5 * (lo + hi)
+    return (x,) + pressures(x)
 
 
 def _rate_scale(scale):

@@ -164,11 +164,12 @@ def _cyl(bore, rod, stroke, dead_length, coulomb, viscous, source):
 
 # hydraulics-data.md §4.2 bores (ISO 3320) and friction scaled by seal diameter; strokes sized to the body model's
 # lever arms (Table 3) and joint ranges, see models/README.md. With Table 3's lever arms (2-2.5x those of §4.2) the
-# strokes are long, so hip and shoulder use §4.2's 25/12 alternative: the 32/16 bores would need ~55 l/min at the
-# peak of the body-driven stand-up, twice what one A10VSO 18 delivers.
+# strokes are long, so the shoulder uses 25/12 instead of §4.2's 32/16 (with 32/16 hips and shoulders the stand-up
+# peak would need ~55 l/min); the hip keeps 32/16 because walking needs up to 8.6 kN where its moment arm is small
+# (hip extension), beyond the 7.9 kN annulus force of a 25/12 cylinder at 210 bar.
 CYLINDER_DEFAULTS = {
     "knee": _cyl(0.025, 0.012, 0.22, 0.10, 150.0, 1000.0, "§4.2 knee 25/12"),
-    "hip": _cyl(0.025, 0.012, 0.24, 0.10, 150.0, 1000.0, "§4.2 hip alternative 25/12 (82 / 107 bar at 4.04 kN)"),
+    "hip": _cyl(0.032, 0.016, 0.24, 0.10, 200.0, 1400.0, "§4.2 hip 32/16"),
     "ankle": _cyl(0.025, 0.012, 0.14, 0.09, 150.0, 1000.0, "§4.2 ankle 25/12"),
     "shoulder": _cyl(0.025, 0.012, 0.16, 0.09, 150.0, 1000.0, "25/12: 86 / 112 bar at the paper's 4.23 kN"),
     "elbow": _cyl(0.020, 0.010, 0.15, 0.09, 100.0, 700.0, "§4.2 elbow 20/10"),
