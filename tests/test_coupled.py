@@ -122,3 +122,22 @@ def test_run_bundle_with_a_small_video(tmp_path):
     # the saved scenario reloads to the same resolved scenario
     again = scn.load(out / "scenario.toml")
     assert again["video"]["fps"] == 10 and again[""]["duration"] == 0.5
+
+
+def test_mobility_coupling_agrees_with_a_fine_explicit_reference():
+    """The default coupling (rods as local states, 0.5 ms body step) against the plain explicit coupling at a
+    25 us body step (omega_h dt <= 0.04 for the stiffest drive, where explicit coupling is accurate to a few %,
+    numerics-and-speed.md §3.6), over the first 0.5 s of the stand-up."""
+    runs = []
+    for extra in ((), ('sim.coupling="explicit"', "sim.body_timestep=2.5e-5", "sim.hydraulic_substep=1.25e-5")):
+        rec, hs, info, err = runner.simulate_body(_scenario("duration=0.5", *extra))
+        assert err is None
+        runs.append(rec.channels())
+    mob, ref = runs
+    n = min(len(mob["time"]), len(ref["time"]))
+    for key in ref:
+        if key.endswith(".force"):
+            r = ref[key][:n]
+            assert np.sqrt(np.mean((mob[key][:n] - r) ** 2)) / (r.max() - r.min()) < 0.05, key
+        if key.startswith("joint.") and key.endswith(".angle"):
+            assert np.abs(mob[key][:n] - ref[key][:n]).max() < 1e-3, key  # rad
