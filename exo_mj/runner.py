@@ -474,7 +474,12 @@ def run_scenario(sc, out, force=False, video=None, progress=True, quiet=False):
     body_mode = sc[""]["mode"] in ("standup", "walk")
     prog = Progress(sc[""]["name"], sc[""]["duration"]) if progress else None
     t0 = time.perf_counter()
-    rec, hs, info, error = (simulate_body if body_mode else simulate_prescribed)(sc, prog)
+    try:
+        rec, hs, info, error = (simulate_body if body_mode else simulate_prescribed)(sc, prog)
+    except BaseException:
+        # failed or interrupted before the time loop: nothing computed worth keeping, leave no temp directory
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     wall = time.perf_counter() - t0
     if prog:
         prog.close(rec.data["time"][max(rec.k - 1, 0)])

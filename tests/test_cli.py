@@ -135,9 +135,9 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
 
     out = tmp_path / "int"
     proc = subprocess.Popen([sys.executable, "-m", "exo_mj", "run", "scenarios/paper_walk.toml", "--out", str(out),
-                             "--set", "duration=60.0"], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # past the start-up, inside the time loop
+                             "--set", "duration=200.0", "--set", "sim.record_rate=200.0"], cwd=REPO, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(12.0)  # past the start-up (a few s, more with a cold numba cache), well inside the ~50 s time loop
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -145,4 +145,4 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and (out / "INCOMPLETE").exists()
     data = np.load(out / "timeseries.npz")
-    assert 0 < data["time"][-1] < 60.0
+    assert 0 < data["time"][-1] < 200.0
