@@ -34,3 +34,17 @@ class SimulationDiverged(RuntimeError):
         self.reason = reason
         where = f" of {drive}" if drive else ""
         super().__init__(f"simulation diverged at t = {self.time_s:.6f} s: state {state}{where} = {self.value:.6g} ({reason})")
+
+
+def read_toml(path, what="file"):
+    """Parse a TOML file; a missing file or bad syntax is an InputError naming the file."""
+    import tomllib
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "<file>", f"{what} not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, "<toml>", f"not valid TOML: {exc}") from None

@@ -12,7 +12,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from exo_mj.errors import InputError
+from exo_mj.errors import InputError, read_toml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -190,13 +190,7 @@ def parse_override(text):
 
 def load(path, overrides=()):
     """Load, validate and override a scenario file. Returns the resolved nested dict ('' = top level)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "<file>", "scenario file not found")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, "<toml>", f"not valid TOML: {exc}") from None
+    raw = read_toml(path, "scenario file")
     sc = validate(raw, str(path))
     if not overrides:
         return sc

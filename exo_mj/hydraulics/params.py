@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-from pathlib import Path
 
-from exo_mj.errors import InputError
+from exo_mj.errors import InputError, read_toml
 
 CYLINDER_TYPES = ("hip", "knee", "ankle", "shoulder", "elbow")
 
@@ -397,14 +395,7 @@ def load_params(path=None, overrides=None):
     """Load parameters from a TOML file (defaults for missing keys), then apply ``overrides`` (nested dict)."""
     params = HydraulicParams()
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(path, "<file>", "file not found")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(path, "<toml>", f"not valid TOML: {exc}") from None
-        params = params_from_dict(data, str(path), params)
+        params = params_from_dict(read_toml(path, "file"), str(path), params)
     if overrides:
         params = params_from_dict(overrides, "overrides", params)
     return params
