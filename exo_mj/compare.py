@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from exo_mj import constants as C
-from exo_mj.runio import load_run
+from exo_mj.runio import json_default, load_run
 
 REPO = Path(__file__).resolve().parent.parent
 BAR = 1.0e5
@@ -905,18 +905,8 @@ def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, finge
     blocks = report_blocks(comp, figs, out)
     _write_text(out / "report.md", render_markdown(blocks))
     _write_text(out / "report.html", render_html(blocks, out, "exo_mj against Borovin, Kostyuk, Seet 2004"))
-    _write_text(out / "comparison.json", json.dumps(comp, indent=2, default=_json_default, allow_nan=True))
+    _write_text(out / "comparison.json", json.dumps(comp, indent=2, default=json_default, allow_nan=True))
     return comp
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o))
 
 
 def _write_text(path, text):

@@ -185,3 +185,22 @@ def _cylinder_names(summary, channels):
     if isinstance(cylinders, dict) and cylinders:
         return list(cylinders)
     return [key[: -len(".force")] for key in channels if key.endswith(".force") and not key.startswith("joint.")]
+
+
+def json_default(o):
+    """JSON for numpy scalars and arrays and paths (the bundle's summary.json and the report's JSON)."""
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o))
+
+
+def write_json(path, obj):
+    """Write ``obj`` as JSON atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=json_default, allow_nan=True))
+    os.replace(tmp, path)

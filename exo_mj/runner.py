@@ -6,7 +6,6 @@ everything computed so far.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -24,7 +23,7 @@ from exo_mj.hydraulics import model as M
 from exo_mj.hydraulics.equilibrium import EquilibriumError
 from exo_mj.hydraulics.params import load_params, params_from_dict
 from exo_mj.progress import Progress
-from exo_mj.runio import save_timeseries
+from exo_mj.runio import save_timeseries, write_json
 
 CYL = C.CYLINDERS
 PER_CYL = {"length": "m", "reference_length": "m", "velocity": "m/s", "force": "N", "p_a": "Pa", "p_b": "Pa",
@@ -198,8 +197,8 @@ def simulate_body(sc, progress=None):
         for step in range(n_steps + 1):
             if step % every == 0:
                 k = rec.k
-                q_ref = ref.qpos[sim._ref_index(sim.time)]
-                l_ref = ref.lengths[sim._ref_index(sim.time)]
+                kr = sim._ref_index(sim.time)
+                q_ref, l_ref = ref.qpos[kr], ref.lengths[kr]
                 _record_hydraulics(rec, k, sim.time, hs, hs.avg, hs.avg_g, d.ten_length[sim.ten], l_ref,
                                    d.ten_velocity[sim.ten])
                 D = rec.data
@@ -335,13 +334,15 @@ def simulate_prescribed(sc, progress=None):
     integrate = (lambda: hs.step_rk4(dt, s["hydraulic_substep"])) if s["integrator"] == "rk4" else \
         (lambda: hs.step_merson(dt, rtol=s["merson_rtol"]))
     try:
+        idx_z = np.array([hs.drive_index(i, M.Z) for i in range(hs.n)])
+        idx_v = np.array([hs.drive_index(i, M.V) for i in range(hs.n)])
+        l_min = np.array([c.retracted_length for c in hs.cylinders])
+        _, avg, avg_g = hs.evaluate()  # outputs at t = 0; afterwards the averages over each record interval
         for k in range(n + 1):
-            _, O, OG = hs.evaluate() if k == 0 else (None, hs.avg, hs.avg_g)
-            avg, avg_g = (O, OG)
-            z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
-            v = hs.y[[hs.drive_index(i, M.V) for i in range(10)]]
-            l_min = np.array([c.retracted_length for c in hs.cylinders])
-            _record_hydraulics(rec, k, hs.t, hs, avg, avg_g, z + l_min, hs.reference_at(hs.t) + l_min, v)
+            if k:
+                avg, avg_g = hs.avg, hs.avg_g
+            _record_hydraulics(rec, k, hs.t, hs, avg, avg_g, hs.y[idx_z] + l_min, hs.reference_at(hs.t) + l_min,
+                               hs.y[idx_v])
             rec.k += 1
             check(hs.t)
             if progress:
@@ -446,20 +447,6 @@ def summarize(sc, rec, hs, info, wall, status, error=None):
 # =============================================================================================================
 # command
 # =============================================================================================================
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
-
-
-def write_json(path, obj):
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=True))
-    os.replace(tmp, path)
-
-
 def run_scenario(sc, out, force=False, video=None, progress=True, quiet=False):
     """Run a resolved scenario into the directory ``out``. Returns (summary, out path, exit code)."""
     out = Path(out)
