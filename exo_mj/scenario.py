@@ -61,8 +61,12 @@ SCHEMA = {
     },
     "sim": {
         "body_timestep": _k("float", 5e-4, "s", 0.0, 0.01, "MuJoCo timestep"),
-        "hydraulic_substep": _k("float", 3.125e-5, "s", 0.0, 1e-3, "RK4 sub-step of the hydraulics"),
-        "integrator": _k("str", "rk4", doc="hydraulic integrator", choices=("rk4", "merson")),
+        "hydraulic_substep": _k("float", 2.5e-4, "s", 0.0, 1e-3, "fixed sub-step of the hydraulics (rosw: 250 us "
+                                "is converged; rk4 needs about 30 us, the start-up check gives its limit)"),
+        "integrator": _k("str", "rosw", doc="hydraulic integrator: rosw = Rosenbrock-W ROS34PW2 with a block "
+                         "Jacobian (default), rk4 = classical RK4, merson = adaptive RK-Merson (the paper's)",
+                         choices=("rosw", "rk4", "merson")),
+        "jacobian_refresh": _k("float", 4e-3, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian"),
         "merson_rtol": _k("float", 1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance"),
         "fidelity": _k("str", "full", doc="hydraulic model level", choices=("full", "reduced")),
         "coupling": _k("str", "mobility", doc="body coupling: rods as local states with MuJoCo's constrained "

@@ -41,7 +41,8 @@ def _write(tmp_path, text, name="bad.toml"):
     ('mode = "standup"\n[sim]\nbody_timestep = 0.0\n', ["sim.body_timestep", "allowed (0, 0.01] s"]),
     ('mode = "standup"\n[hydraulics]\npressure_setpoint = 300e5\n', ["hydraulics.pressure_setpoint", "2.1e+07"]),
     ('mode = "dance"\n', ["mode", "not allowed"]),
-    ('mode = "standup"\n[sim]\nhydraulic_substep = 1e-4\n', ["sim.hydraulic_substep", "stability region"]),
+    ('mode = "standup"\n[sim]\nintegrator = "rk4"\nhydraulic_substep = 1e-4\n',
+     ["sim.hydraulic_substep", "stability region"]),
     ('mode = "standup"\n[motion]\narm_raise = 2.4\n', ["motion", "outside"]),  # reference outside stroke/range
     ('mode = "standup" [\n', ["not valid TOML"]),
 ])

@@ -12,7 +12,7 @@ from exo_mj.hydraulics import model as M
 from exo_mj.hydraulics.equilibrium import hold_reference, solve_equilibrium
 from exo_mj.hydraulics.network import HydraulicSystem
 from exo_mj.hydraulics.params import HydraulicParams, describe, load_params, params_from_dict
-from exo_mj.hydraulics.stability import check_substep, rk4_max_step, spectrum
+from exo_mj.hydraulics.stability import check_substep, rk4_max_step, rosw_amplification, spectrum
 from exo_mj.units import BAR, LPM
 
 TABLE3_LOADS = np.array([4038, 2960, 2960, 4038, 2960, 2960, 4230, 2342, 4230, 2342.0])  # N, paper Table 3
@@ -205,10 +205,36 @@ def test_fast_integrator_agrees_with_radau_and_merson():
     merson = _record(_transient_system(), lambda hs, dt: hs.step_merson(dt, rtol=1e-8))
     assert _normalised_error(rk4, radau) < 0.005
     assert _normalised_error(merson, radau) < 0.005
+    # the production method: ROS34PW2 with the block Jacobian at the default 250 us sub-step (measured 3.9e-3, the
+    # spool; forces 6.8e-4), and it converges: halving the sub-step cuts the error at least 4x (measured 4.9x)
+    errors = [_normalised_error(_record(_transient_system(), lambda hs, dt: hs.step_rosw(dt, h)), radau)
+              for h in (250e-6, 125e-6)]
+    assert errors[0] < 0.005
+    assert errors[0] / errors[1] > 4.0
+
+
+def test_rosw_amplification_is_the_tableau_stability_function():
+    """The transformed-form stage maps in stability.py reproduce R(z) = 1 + z b^T (I - z (alpha + Gamma))^-1 1 of
+    the ROS34PW2 tableau (Hairer-Wanner IV.7) on scalar problems, and the method is L-stable: |R| <= 1 on the
+    negative real axis and R(-inf) = 0 (stiffly accurate)."""
+    beta = M.ROSW_ALPHA + M.ROSW_GAMMAS
+    for lam in (-1.0, -37.0, -2.0e4, -1.0e9, complex(-300.0, 4000.0)):
+        h = 1e-3
+        z = h * lam
+        expected = 1 + z * M.ROSW_B @ np.linalg.solve(np.eye(4) - z * beta, np.ones(4))
+        J = np.array([[lam]])
+        got = rosw_amplification(J.astype(complex), J.astype(complex), h)[0, 0]
+        assert got == pytest.approx(expected, rel=1e-10, abs=1e-12)
+        if np.isreal(lam):
+            assert abs(got) <= 1.0
+    assert abs(rosw_amplification(np.array([[-1e12]]), np.array([[-1e12]]), 1e-3)[0, 0]) < 1e-6
+    # with the stiff mode left out of W (Jb = 0) the method is explicit and a large step blows up
+    assert abs(rosw_amplification(np.array([[-2.0e4]]), np.zeros((1, 1)), 1e-3)[0, 0]) > 1.0
 
 
 def test_energy_ledger_closes_on_paper_standup_loads():
-    """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close within 0.5 %."""
+    """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close within 0.5 % (the
+    production integrator, ROS34PW2 at 250 us)."""
     hs = HydraulicSystem()
     hs.set_prescribed_masses([40.0] * 10)
     strokes = np.array([c.stroke for c in hs.cylinders])
@@ -220,7 +246,7 @@ def test_energy_ledger_closes_on_paper_standup_loads():
     hs.reset_ledger()
     e0 = hs.stored_energy()
     for _ in range(3000):
-        hs.step_rk4(1e-3, 20e-6)
+        hs.step_rosw(1e-3, 250e-6)
     books = hs.ledger()
     assert books["pump_energy"] > 0
     assert abs(books["relative_residual"]) < 0.005
@@ -239,9 +265,12 @@ def test_startup_check_refuses_unstable_substep():
     h_max = rk4_max_step(ev)
     assert 5e-6 < h_max < 1e-4
     info = check_substep(hs, 20e-6)
-    assert info["rk4_max_stable_step_s"] == pytest.approx(h_max)
+    assert info["max_stable_step_s"] == pytest.approx(h_max)
     with pytest.raises(InputError, match="outside RK4's stability region"):
         check_substep(hs, 1.2 * h_max)
+    # the Rosenbrock-W method with the block Jacobian is stable far beyond (the stiff modes sit inside the blocks)
+    info = check_substep(hs, 250e-6, integrator="rosw")
+    assert info["rosw_spectral_radius"] <= 1.0 and info["max_stable_step_s"] >= 1e-3
 
 
 def test_reduced_fidelity_against_full():

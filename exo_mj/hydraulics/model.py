@@ -532,3 +532,250 @@ def advance_merson(t, y, t_end, h, hmax, rtol, atol, G, S, D, U, A, work, O, OG,
                 return t, h, 2
     _finish(span, avg, avg_g, ledger_d, ledger_g)
     return t, h, 0
+
+
+# =============================================================================================================
+# Rosenbrock-W integrator (ROS34PW2, Rang & Angermann 2005) with a block Jacobian - the production method.
+#
+# The network's stiff modes are local to each drive (the 10 kHz spool-on-pilot-oil mode, the 1.6 kHz coil, the
+# pilot chambers) or to the pump; the drives meet only through the supply pressure and, in the coupled mode, the
+# rod mobility A. W = I - gamma h J_b with J_b = the pump block, the 11 x 11 block of every drive (its rod row with
+# the diagonal mobility A_ii only) and the supply-pressure column of the drives. ROS34PW2 keeps order 3 for *any*
+# W (a W-method), so the dropped couplings and a Jacobian kept for several body steps cost no order, only the
+# stability of the weak couplings left explicit (checked at start-up, see stability.py). Outputs (forces, ledger
+# powers) are integrated with the trapezoidal rule on the sub-step end points, so the ledger identities still
+# close to round-off.
+# =============================================================================================================
+FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
+
+
+@njit(cache=True)
+def _lu_factor(a, piv):
+    """In-place LU with partial pivoting of a small square matrix a (m, m); piv (m,) int64."""
+    m = a.shape[0]
+    for c in range(m):
+        p = c
+        big = abs(a[c, c])
+        for r in range(c + 1, m):
+            if abs(a[r, c]) > big:
+                big = abs(a[r, c])
+                p = r
+        piv[c] = p
+        if p != c:
+            for k in range(m):
+                tmp = a[c, k]
+                a[c, k] = a[p, k]
+                a[p, k] = tmp
+        inv = 1.0 / a[c, c]
+        for r in range(c + 1, m):
+            a[r, c] *= inv
+            f = a[r, c]
+            if f != 0.0:
+                for k in range(c + 1, m):
+                    a[r, k] -= f * a[c, k]
+
+
+@njit(cache=True)
+def _lu_solve(a, piv, x, off):
+    """Solve (LU from _lu_factor) for the segment x[off:off+m] in place."""
+    m = a.shape[0]
+    for c in range(m):
+        p = piv[c]
+        if p != c:
+            tmp = x[off + c]
+            x[off + c] = x[off + p]
+            x[off + p] = tmp
+    for r in range(1, m):
+        s = x[off + r]
+        for k in range(r):
+            s -= a[r, k] * x[off + k]
+        x[off + r] = s
+    for r in range(m - 1, -1, -1):
+        s = x[off + r]
+        for k in range(r + 1, m):
+            s -= a[r, k] * x[off + k]
+        x[off + r] = s / a[r, r]
+
+
+@njit(cache=True)
+def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
+    """Finite-difference block Jacobian of rhs() at (t, y), 17 evaluations for any number of drives.
+
+    scale: (nstate,) natural magnitude of each state (the probe is FD_REL * max(|y|, scale)).
+    f0, yp, fp: (nstate,) scratch. Jp: (6, 6) pump block. Jd: (n, 11, 11) drive blocks (rod-velocity row with the
+    diagonal mobility only). Jc: (n, 11) d f_drive / d p_s, the drives' supply-pressure column.
+    """
+    n = D.shape[0]
+    ns = y.shape[0]
+    rhs(t, y, G, S, D, U, A, f0, O, OG)
+    frod0 = np.empty(n)  # 10 doubles once per Jacobian, not per sub-step
+    for i in range(n):
+        frod0[i] = O[i, O_FROD]
+    for k in range(ns):
+        yp[k] = y[k]
+    # pump columns one by one: exact columns in every row
+    for c in range(NPUMP):
+        dlt = FD_REL * max(abs(y[c]), scale[c])
+        yp[c] = y[c] + dlt
+        rhs(t, yp, G, S, D, U, A, fp, O, OG)
+        yp[c] = y[c]
+        for r in range(NPUMP):
+            Jp[r, c] = (fp[r] - f0[r]) / dlt
+        if c == PS:
+            for i in range(n):
+                b = NPUMP + NDRV * i
+                for r in range(NDRV):
+                    Jc[i, r] = (fp[b + r] - f0[b + r]) / dlt
+    # drive columns: the same state of every drive probed at once (drives do not see each other's states except
+    # through the rod mobility, whose diagonal part is rebuilt from each drive's own rod force)
+    dl = np.empty(n)
+    for c in range(NDRV):
+        for i in range(n):
+            b = NPUMP + NDRV * i
+            dl[i] = FD_REL * max(abs(y[b + c]), scale[b + c])
+            yp[b + c] = y[b + c] + dl[i]
+        rhs(t, yp, G, S, D, U, A, fp, O, OG)
+        for i in range(n):
+            b = NPUMP + NDRV * i
+            yp[b + c] = y[b + c]
+            for r in range(NDRV):
+                Jd[i, r, c] = (fp[b + r] - f0[b + r]) / dl[i]
+            Jd[i, V, c] = A[i, i] * (O[i, O_FROD] - frod0[i]) / dl[i]
+
+
+@njit(cache=True)
+def _invert(w, piv, inv):
+    """inv <- w^-1 for a small square matrix (w is overwritten by its LU factors)."""
+    m = w.shape[0]
+    _lu_factor(w, piv)
+    col = np.zeros(m)  # once per Jacobian refresh, not per sub-step
+    for c in range(m):
+        col[:] = 0.0
+        col[c] = 1.0
+        _lu_solve(w, piv, col, 0)
+        for r in range(m):
+            inv[r, c] = col[r]
+
+
+@njit(cache=True)
+def invert_w(gh, Jp, Jd, Wp, Wd, piv):
+    """W = I - gh J_b, inverted block by block (gh = gamma h, s): the pump block into Wp (6, 6), every drive block
+    into Wd (n, 11, 11). piv: (11,) int64 scratch. Explicit inverses make each stage's solve a few small
+    matrix-vector products."""
+    n = Jd.shape[0]
+    w = np.empty((NDRV, NDRV))
+    wp = np.empty((NPUMP, NPUMP))
+    for r in range(NPUMP):
+        for c in range(NPUMP):
+            wp[r, c] = -gh * Jp[r, c]
+        wp[r, r] += 1.0
+    _invert(wp, piv[:NPUMP], Wp)
+    for i in range(n):
+        for r in range(NDRV):
+            for c in range(NDRV):
+                w[r, c] = -gh * Jd[i, r, c]
+            w[r, r] += 1.0
+        _invert(w, piv, Wd[i])
+
+
+@njit(cache=True)
+def _solve_w(gh, Wp, Wd, Jc, x, tmp):
+    """x <- W^-1 x for the block lower-triangular W (pump block first, then the drives with the p_s column).
+    Wp, Wd: the inverted blocks from invert_w; tmp: (11,) scratch."""
+    n = Wd.shape[0]
+    for r in range(NPUMP):
+        s = 0.0
+        for c in range(NPUMP):
+            s += Wp[r, c] * x[c]
+        tmp[r] = s
+    for r in range(NPUMP):
+        x[r] = tmp[r]
+    dps = gh * x[PS]
+    for i in range(n):
+        b = NPUMP + NDRV * i
+        for r in range(NDRV):
+            x[b + r] += dps * Jc[i, r]
+        for r in range(NDRV):
+            s = 0.0
+            for c in range(NDRV):
+                s += Wd[i, r, c] * x[b + c]
+            tmp[r] = s
+        for r in range(NDRV):
+            x[b + r] = tmp[r]
+
+
+# ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3 as a W-method, L-stable, stiffly accurate.
+ROSW_GAMMA = 0.43586652150845900
+ROSW_ALPHA = np.array([[0.0, 0.0, 0.0, 0.0],
+                      [0.87173304301691801, 0.0, 0.0, 0.0],
+                      [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
+                      [0.0, 0.0, 1.0, 0.0]])
+ROSW_GAMMAS = np.array([[ROSW_GAMMA, 0.0, 0.0, 0.0],
+                       [-0.87173304301691801, ROSW_GAMMA, 0.0, 0.0],
+                       [-0.90338057013044082, 0.054180672388095326, ROSW_GAMMA, 0.0],
+                       [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, ROSW_GAMMA]])
+ROSW_B = np.array([0.24212380706095346, -1.2232505839045147, 1.5452602553351020, ROSW_GAMMA])
+
+
+def _transformed(alpha, gammas, b):
+    """Hairer-Wanner transformed coefficients: a = alpha Gamma^-1, c = diag(1/gamma) - Gamma^-1, m = b Gamma^-1."""
+    gi = np.linalg.inv(gammas)
+    a = alpha @ gi
+    c = np.diag(1.0 / np.diag(gammas)) - gi
+    m = b @ gi
+    return a, c, m, alpha.sum(axis=1)
+
+
+ROSW_A, ROSW_C, ROSW_M, ROSW_NODES = _transformed(ROSW_ALPHA, ROSW_GAMMAS, ROSW_B)
+
+
+@njit(cache=True)
+def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps,
+                 Wp, Wd, Jc, tmp, gamma, ta, tc, tm, nodes):
+    """Advance y in place by nsub sub-steps of a Rosenbrock-W method in transformed form (Hairer-Wanner IV.7):
+    W u_i = gamma h f(t + c_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,  y+ = y + sum_j m_j u_j,
+    W^-1 = (I - gamma h J_b)^-1 from invert_w (Wp, Wd), Jc the drives' supply-pressure column, tmp (11,) scratch.
+    Outputs with the trapezoidal rule on the sub-step end points.
+
+    work: (6, nstate) scratch (stages in rows 0..s-1, s <= 4). Returns (t_end, code).
+    """
+    n = D.shape[0]
+    ns = y.shape[0]
+    st = tm.shape[0]
+    yt = work[4]
+    f = work[5]
+    gh = gamma * h
+    avg[:, :] = 0.0
+    avg_g[:] = 0.0
+    pcav = G[G_PCAV]
+    rhs(t, y, G, S, D, U, A, f, O, OG)
+    _accumulate(0.5 * h, O, OG, avg, avg_g)
+    for s in range(nsub):
+        for i in range(st):
+            ui = work[i]
+            if i > 0:
+                for k in range(ns):
+                    acc = y[k]
+                    for j in range(i):
+                        acc += ta[i, j] * work[j, k]
+                    yt[k] = acc
+                rhs(t + nodes[i] * h, yt, G, S, D, U, A, f, O, OG)
+            for k in range(ns):
+                acc = gh * f[k]
+                for j in range(i):
+                    acc += gamma * tc[i, j] * work[j, k]
+                ui[k] = acc
+            _solve_w(gh, Wp, Wd, Jc, ui, tmp)
+        for k in range(ns):
+            acc = y[k]
+            for j in range(st):
+                acc += tm[j] * work[j, k]
+            y[k] = acc
+        t += h
+        _clamp_pressures(y, n, pcav, clamps)
+        if not _all_finite(y):
+            return t, 1
+        rhs(t, y, G, S, D, U, A, f, O, OG)
+        _accumulate(0.5 * h if s == nsub - 1 else h, O, OG, avg, avg_g)
+    _finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
+    return t, 0

@@ -183,6 +183,20 @@ class HydraulicSystem:
         self.clamps = np.zeros(2 + 4 * self.n, dtype=np.int64)
         self.merson_stats = np.zeros(3, dtype=np.int64)
         self.dydt = np.zeros(self.nstate)
+        # ROS34PW2: block Jacobian, its factored W = I - gamma h J_b, and when to refresh them
+        n = self.n
+        self.jac_pump = np.zeros((M.NPUMP, M.NPUMP))
+        self.jac_drive = np.zeros((n, M.NDRV, M.NDRV))
+        self.jac_supply = np.zeros((n, M.NDRV))
+        self._winv_pump = np.zeros((M.NPUMP, M.NPUMP))
+        self._winv_drive = np.zeros((n, M.NDRV, M.NDRV))
+        self._piv = np.zeros(M.NDRV, dtype=np.int64)
+        self._tmp = np.zeros(M.NDRV)
+        self._jac_scratch = np.zeros((3, self.nstate))
+        self.jacobian_refresh = 4.0e-3  # s: largest age of the block Jacobian (ROS34PW2)
+        self.jacobian_refreshes = 0
+        self._jac_time = -np.inf
+        self._rosw_h = None
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
 
@@ -318,6 +332,56 @@ class HydraulicSystem:
             self._raise_diverged(t_new)
         self.t = t_new
         return self.avg
+
+    def step_rosw(self, dt, h):
+        """Advance by dt (s) with ROS34PW2 (Rosenbrock-W, order 3) sub-steps of about h (s); returns the average
+        drive outputs over dt.
+
+        The block Jacobian is refreshed when it is ``jacobian_refresh`` (s) old and whenever the sub-step changes
+        (a W-method keeps its order with any W; the refresh keeps W close to the stiff modes).
+        """
+        nsub = max(1, int(round(dt / h)))
+        hs = dt / nsub
+        if self._rosw_h != hs or self.t - self._jac_time >= self.jacobian_refresh * (1.0 - 1e-9):
+            self.refresh_jacobian(hs)
+        t_new, code = M.advance_rosw(self.t, self.y, hs, nsub, self.G, self.S, self.D, self.U, self.A, self.work,
+                                     self.O, self.OG, self.avg, self.avg_g, self.ledger_d, self.ledger_g,
+                                     self.clamps, self._winv_pump, self._winv_drive, self.jac_supply, self._tmp,
+                                     M.ROSW_GAMMA, M.ROSW_A, M.ROSW_C, M.ROSW_M, M.ROSW_NODES)
+        if code != 0:
+            self._raise_diverged(t_new)
+        self.t = t_new
+        return self.avg
+
+    def refresh_jacobian(self, h):
+        """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
+        if not hasattr(self, "_fd_scale"):
+            self._fd_scale = self.default_atol() * 1e7
+        f0, yp, fp = self._jac_scratch
+        M.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
+                         self.O, self.OG, self.jac_pump, self.jac_drive, self.jac_supply)
+        M.invert_w(M.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive, self._piv)
+        self._rosw_h = h
+        self._jac_time = self.t
+        self.jacobian_refreshes += 1
+
+    def block_jacobian_matrix(self):
+        """The block Jacobian J_b of the last refresh as a dense (nstate, nstate) matrix (for analysis)."""
+        Jb = np.zeros((self.nstate, self.nstate))
+        Jb[:M.NPUMP, :M.NPUMP] = self.jac_pump
+        for i in range(self.n):
+            b = self.drive_index(i, 0)
+            Jb[b:b + M.NDRV, b:b + M.NDRV] = self.jac_drive[i]
+            Jb[b:b + M.NDRV, M.PS] = self.jac_supply[i]
+        return Jb
+
+    def step(self, dt, h, integrator="rosw"):
+        """Advance by dt (s) with the fixed-step integrator named (``rosw`` or ``rk4``), sub-step about h (s)."""
+        if integrator == "rosw":
+            return self.step_rosw(dt, h)
+        if integrator == "rk4":
+            return self.step_rk4(dt, h)
+        raise ValueError(f"fixed-step integrator must be 'rosw' or 'rk4', not {integrator!r}")
 
     def step_merson(self, dt, rtol=1e-7, atol=None, h0=1e-6, hmax=1e-4):
         """Advance by dt with adaptive RK-Merson (the paper's method)."""

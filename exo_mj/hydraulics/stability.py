@@ -1,10 +1,18 @@
-"""Start-up check of the fixed-step integrator against the stiffest modes of the linearised network."""
+"""Start-up check of the fixed-step integrators against the linearised network.
+
+* RK4 (explicit): |R(h lambda)| <= 1 for every decaying eigenvalue lambda of the Jacobian.
+* ROS34PW2 (Rosenbrock-W with the block Jacobian J_b): the stiff modes inside the blocks are damped by the
+  L-stable method, the couplings left out of J_b (rod mobility between drives, the drives' flows into the supply
+  line) are integrated explicitly. The check builds the method's amplification matrix R(h) for y' = J y with the
+  full Jacobian J and W = I - gamma h J_b, and requires its spectral radius <= 1.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from exo_mj.errors import InputError
+from exo_mj.hydraulics import model as M
 
 
 def rk4_amplification(z):
@@ -35,22 +43,70 @@ def spectrum(hs):
     return np.linalg.eigvals(J[np.ix_(mask, mask)])
 
 
-def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep"):
-    """Refuse a sub-step h (s) outside RK4's stability region (with a safety margin on h).
+def rosw_amplification(J, Jb, h, mask=None):
+    """Amplification matrix (nstate, nstate) of ROS34PW2 with W = I - gamma h Jb on y' = J y (restricted to the
+    active states in ``mask``). Stage maps: W u_i = gamma h J (y + sum a_ij u_j) + gamma sum c_ij u_j."""
+    if mask is not None:
+        J = J[np.ix_(mask, mask)]
+        Jb = Jb[np.ix_(mask, mask)]
+    n = J.shape[0]
+    g = M.ROSW_GAMMA
+    winv = np.linalg.inv(np.eye(n) - g * h * Jb)
+    stages = []
+    for i in range(M.ROSW_M.size):
+        arg = np.eye(n) + sum(M.ROSW_A[i, j] * stages[j] for j in range(i))
+        rhs = g * h * (J @ arg) + sum(g * M.ROSW_C[i, j] * stages[j] for j in range(i))
+        stages.append(winv @ rhs)
+    return np.eye(n) + sum(M.ROSW_M[j] * stages[j] for j in range(len(stages)))
 
-    Returns a dict with the fastest mode and the stable step, for the run summary.
+
+def rosw_spectral_radius(hs, h, J=None):
+    """Spectral radius of the ROS34PW2 amplification matrix at sub-step h (s), present operating point."""
+    J = hs.jacobian() if J is None else J
+    hs.refresh_jacobian(h)
+    R = rosw_amplification(J, hs.block_jacobian_matrix(), h, hs.active_state_mask())
+    return float(np.abs(np.linalg.eigvals(R)).max())
+
+
+def rosw_max_step(hs, J=None, h_hi=2e-3):
+    """Largest h (s) on a geometric grid from 1 us to h_hi below which every grid step is stable."""
+    J = hs.jacobian() if J is None else J
+    h_ok = 0.0
+    for h in np.geomspace(1e-6, h_hi, 40):
+        if rosw_spectral_radius(hs, h, J) > 1.0 + 1e-9:
+            break
+        h_ok = h
+    return h_ok
+
+
+def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep", integrator="rk4"):
+    """Refuse a sub-step h (s) outside the integrator's stability region (with a safety margin on h).
+
+    integrator: "rk4" or "rosw" (the adaptive "merson" needs no check). Returns a dict with the fastest mode and
+    the stable step, for the run summary.
     """
-    ev = spectrum(hs)
-    h_max = rk4_max_step(ev)
+    J = hs.jacobian()
+    mask = hs.active_state_mask()
+    ev = np.linalg.eigvals(J[np.ix_(mask, mask)])
     k = int(np.argmax(np.abs(ev)))
     fast = ev[k]
-    info = {"fastest_mode_per_s": [float(fast.real), float(abs(fast.imag))],
-            "fastest_mode_Hz": float(abs(fast) / (2 * np.pi)),
-            "rk4_max_stable_step_s": float(h_max),
-            "max_real_part_per_s": float(ev.real.max())}
+    info = {"integrator": integrator, "fastest_mode_per_s": [float(fast.real), float(abs(fast.imag))],
+            "fastest_mode_Hz": float(abs(fast) / (2 * np.pi)), "max_real_part_per_s": float(ev.real.max())}
+    if integrator == "merson":
+        return info
+    if integrator == "rk4":
+        h_max = rk4_max_step(ev)
+        name = "RK4"
+        detail = f"fastest mode {fast.real:.3g} {abs(fast.imag):+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
+    else:
+        h_max = rosw_max_step(hs, J, h_hi=max(2e-3, 4 * margin * h))
+        name = "ROS34PW2"
+        detail = "couplings outside the block Jacobian, "
+        info["rosw_spectral_radius"] = rosw_spectral_radius(hs, h, J)
+    info["max_stable_step_s"] = float(h_max)
     if h * margin > h_max:
         raise InputError(source, key,
-                         f"sub-step {h * 1e6:.1f} us is outside RK4's stability region with a {margin:.1f}x margin: "
-                         f"fastest mode {fast.real:.3g} {abs(fast.imag):+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
-                         f"largest stable step {h_max * 1e6:.1f} us; allowed (0, {h_max / margin * 1e6:.1f}] us")
+                         f"sub-step {h * 1e6:.1f} us is outside {name}'s stability region with a {margin:.1f}x "
+                         f"margin: {detail}largest stable step {h_max * 1e6:.1f} us; "
+                         f"allowed (0, {h_max / margin * 1e6:.1f}] us")
     return info
