@@ -202,39 +202,40 @@ def mode_metrics(run, mode):
     return out
 
 
-def integrator_agreement(rk4, merson):
-    """Max |rk4 - merson| of cylinder forces, chamber pressures and spool positions, each normalised by the range
-    of that quantity over all ten cylinders in the rk4 run (criterion < 0.5 %); also per channel and supply."""
-    n = min(len(rk4.time), len(merson.time))
-    if np.abs(rk4.time[:n] - merson.time[:n]).max() > 1e-9:
-        raise ValueError("rk4 and merson runs are not sampled at the same times")
+def integrator_agreement(fixed, merson):
+    """Max |fixed - merson| of cylinder forces, chamber pressures and spool positions, each normalised by the range
+    of that quantity over all ten cylinders in the fixed-step run (the production integrator, rosw by default;
+    criterion < 0.5 %); also per channel and supply."""
+    n = min(len(fixed.time), len(merson.time))
+    if np.abs(fixed.time[:n] - merson.time[:n]).max() > 1e-9:
+        raise ValueError("fixed-step and merson runs are not sampled at the same times")
     out = {"limit": INTEGRATOR_LIMIT, "quantities": {}}
     groups = {"force": ["force"], "pressure": ["p_a", "p_b"], "spool": ["spool"]}
     for g, suffixes in groups.items():
-        a = np.array([rk4.channel(f"{c}.{s}")[:n] for c in rk4.cylinders for s in suffixes])
-        b = np.array([merson.channel(f"{c}.{s}")[:n] for c in rk4.cylinders for s in suffixes])
+        a = np.array([fixed.channel(f"{c}.{s}")[:n] for c in fixed.cylinders for s in suffixes])
+        b = np.array([merson.channel(f"{c}.{s}")[:n] for c in fixed.cylinders for s in suffixes])
         d = np.abs(a - b)
         rng = float(a.max() - a.min())
         per = d.max(axis=1) / np.maximum(a.max(axis=1) - a.min(axis=1), 1e-300)
-        names = [f"{c}.{s}" for c in rk4.cylinders for s in suffixes]
+        names = [f"{c}.{s}" for c in fixed.cylinders for s in suffixes]
         k = int(np.argmax(d.max(axis=1)))
         out["quantities"][g] = {"max_abs_diff": float(d.max()), "range": rng,
                                 "normalised": float(d.max() / rng) if rng > 0 else None,
                                 "worst_channel": names[k],
-                                "time_of_max_s": float(rk4.time[int(np.argmax(d[k]))]),
+                                "time_of_max_s": float(fixed.time[int(np.argmax(d[k]))]),
                                 "worst_per_channel_normalised": float(per.max()),
                                 "worst_per_channel": names[int(np.argmax(per))]}
-    ps_a, ps_b = rk4.channel("supply_pressure")[:n], merson.channel("supply_pressure")[:n]
+    ps_a, ps_b = fixed.channel("supply_pressure")[:n], merson.channel("supply_pressure")[:n]
     out["quantities"]["supply_pressure"] = {"max_abs_diff": float(np.abs(ps_a - ps_b).max()),
                                             "relative_to_mean": float(np.abs(ps_a - ps_b).max() / ps_a.mean())}
-    ea = rk4.summary.get("efficiency", {}).get("positive_work")
+    ea = fixed.summary.get("efficiency", {}).get("positive_work")
     eb = merson.summary.get("efficiency", {}).get("positive_work")
-    out["efficiency_rk4"], out["efficiency_merson"] = ea, eb
+    out["efficiency_fixed"], out["efficiency_merson"] = ea, eb
     out["efficiency_relative_diff"] = abs(ea - eb) / abs(ea) if ea and eb is not None else None
     norm = [q["normalised"] for k, q in out["quantities"].items() if k != "supply_pressure"]
     out["max_normalised"] = max(v for v in norm if v is not None) if norm else None
     out["ok"] = bool(out["max_normalised"] is not None and out["max_normalised"] < INTEGRATOR_LIMIT)
-    out["wall_time_s"] = {"rk4": rk4.summary.get("wall_time_s"), "merson": merson.summary.get("wall_time_s")}
+    out["wall_time_s"] = {"fixed": fixed.summary.get("wall_time_s"), "merson": merson.summary.get("wall_time_s")}
     return out
 
 
@@ -597,7 +598,7 @@ def headline(comp):
                              f"{_kw(r['useful_mean_power_W']):>9} {_mm(r['rms_tracking_error_m']):>10}")
     ia = comp.get("integrator_agreement") or {}
     if ia.get("max_normalised") is not None:
-        lines.append(f"rk4 vs merson: max normalised difference {ia['max_normalised'] * 100:.3f} % "
+        lines.append(f"{ia.get('integrator', 'fixed step')} vs merson: max normalised difference {ia['max_normalised'] * 100:.3f} % "
                      f"(limit 0.5 %), efficiency differs by {ia['efficiency_relative_diff'] * 100:.3f} %")
     return "\n".join(lines)
 
@@ -871,6 +872,7 @@ def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, finge
     if data["paper_standup"] is not None and data["paper_standup_merson"] is not None:
         ia = integrator_agreement(data["paper_standup"], data["paper_standup_merson"])
         ia["runs"] = [runs_rel["paper_standup"], runs_rel["paper_standup_merson"]]
+        ia["integrator"] = data["paper_standup"].summary.get("hydraulic_integrator", "fixed step")
 
     figs = {}
     if valve is not None and Path(valve["png_source"]).is_file():
@@ -1017,7 +1019,7 @@ def report_blocks(comp, figs, out):
                       f"{'13-17' if n == 'paper_standup' else '20-22'})"))
 
     # integrator
-    B.append(("h", 2, "Integrator agreement: RK4 against RK-Merson (paper_standup)"))
+    B.append(("h", 2, "Integrator agreement: the production integrator against RK-Merson (paper_standup)"))
     ia = comp["integrator_agreement"]
     if ia is None:
         B.append(("p", "not available (a run failed)"))
@@ -1029,8 +1031,8 @@ def report_blocks(comp, figs, out):
         B.append(("table", ["quantity", "max abs diff (SI)", "range over 10 cylinders", "normalised (limit 0.5 %)",
                             "where", "worst single channel / its own range"], rows))
         B.append(("p", f"Max normalised difference {_pct(ia['max_normalised'], 4)}: "
-                       f"{'within' if ia['ok'] else 'OUTSIDE'} the 0.5 % requirement. Efficiency rk4 "
-                       f"{_pct(ia['efficiency_rk4'], 3)}, merson {_pct(ia['efficiency_merson'], 3)}, relative "
+                       f"{'within' if ia['ok'] else 'OUTSIDE'} the 0.5 % requirement. Efficiency "
+                       f"{ia.get('integrator', 'fixed step')} {_pct(ia['efficiency_fixed'], 3)}, merson {_pct(ia['efficiency_merson'], 3)}, relative "
                        f"difference {_pct(ia['efficiency_relative_diff'], 4)}. Supply pressure max difference "
                        f"{ia['quantities']['supply_pressure']['max_abs_diff'] / BAR:.4f} bar. Runs `{ia['runs'][0]}`"
                        f" and `{ia['runs'][1]}` (`--set sim.integrator=merson`)."))

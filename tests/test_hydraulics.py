@@ -269,8 +269,8 @@ def test_startup_check_refuses_unstable_substep():
     with pytest.raises(InputError, match="outside RK4's stability region"):
         check_substep(hs, 1.2 * h_max)
     # the Rosenbrock-W method with the block Jacobian is stable far beyond (the stiff modes sit inside the blocks)
-    info = check_substep(hs, 250e-6, integrator="rosw")
-    assert info["rosw_spectral_radius"] <= 1.0 and info["max_stable_step_s"] >= 1e-3
+    info = check_substep(hs, 1e-3, integrator="rosw")
+    assert info["rosw_spectral_radius"] <= 1.0 and info["stable_at_margin"]
 
 
 def test_reduced_fidelity_against_full():

@@ -172,19 +172,22 @@ def test_integrator_agreement_of_identical_and_perturbed_runs(synthetic):
     assert not ia["ok"]
 
 
-def test_rk4_and_merson_agree_on_a_short_paper_standup(tmp_path):
-    """The one real check (a few seconds): 0.5 s of paper_standup, rk4 vs RK-Merson, within 0.5 % normalised."""
+def test_production_integrator_and_merson_agree_on_a_short_paper_standup(tmp_path):
+    """The one real check (a few seconds): 0.5 s of paper_standup, the default ROS34PW2 at 250 us and RK4 at 20 us
+    each against RK-Merson (rtol 1e-7), within 0.5 % normalised."""
     from exo_mj import runner
     from exo_mj import scenario as scn
 
     src = compare.REPO / "scenarios" / "paper_standup.toml"
     runs = {}
-    for integ in ("rk4", "merson"):
-        sc = scn.load(src, ["duration=0.5", f"sim.integrator=\"{integ}\""])
+    for integ, h in (("rosw", 2.5e-4), ("rk4", 2e-5), ("merson", 2.5e-4)):
+        sc = scn.load(src, ["duration=0.5", f"sim.integrator=\"{integ}\"", f"sim.hydraulic_substep={h}"])
         sc["_source"] = str(src)
         summary, out, code = runner.run_scenario(sc, tmp_path / integ, force=True, video=False, progress=False)
         assert code == 0 and summary["status"] == "ok"
         runs[integ] = load_run(out)
-    ia = compare.integrator_agreement(runs["rk4"], runs["merson"])
-    assert ia["max_normalised"] < compare.INTEGRATOR_LIMIT, ia
-    assert ia["efficiency_relative_diff"] < 0.01
+    for integ in ("rosw", "rk4"):
+        ia = compare.integrator_agreement(runs[integ], runs["merson"])
+        assert ia["max_normalised"] < compare.INTEGRATOR_LIMIT, (integ, ia)
+        assert ia["efficiency_relative_diff"] < 0.01, integ
+    

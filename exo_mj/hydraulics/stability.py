@@ -68,15 +68,16 @@ def rosw_spectral_radius(hs, h, J=None):
     return float(np.abs(np.linalg.eigvals(R)).max())
 
 
-def rosw_max_step(hs, J=None, h_hi=2e-3):
-    """Largest h (s) on a geometric grid from 1 us to h_hi below which every grid step is stable."""
+def rosw_max_step(hs, h, margin, J=None):
+    """(stable, h_ok): whether sub-steps h and margin * h (s) are both stable, and if not the largest stable step
+    on a halving ladder below h (for the error message)."""
     J = hs.jacobian() if J is None else J
-    h_ok = 0.0
-    for h in np.geomspace(1e-6, h_hi, 40):
-        if rosw_spectral_radius(hs, h, J) > 1.0 + 1e-9:
-            break
-        h_ok = h
-    return h_ok
+    if rosw_spectral_radius(hs, margin * h, J) <= 1.0 + 1e-9 and rosw_spectral_radius(hs, h, J) <= 1.0 + 1e-9:
+        return True, margin * h
+    h_ok = h
+    while h_ok > 1e-7 and rosw_spectral_radius(hs, h_ok, J) > 1.0 + 1e-9:
+        h_ok *= 0.5
+    return False, h_ok
 
 
 def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep", integrator="rk4"):
@@ -99,12 +100,13 @@ def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_subst
         name = "RK4"
         detail = f"fastest mode {fast.real:.3g} {abs(fast.imag):+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
     else:
-        h_max = rosw_max_step(hs, J, h_hi=max(2e-3, 4 * margin * h))
+        stable, h_max = rosw_max_step(hs, h, margin, J)
         name = "ROS34PW2"
         detail = "couplings outside the block Jacobian, "
-        info["rosw_spectral_radius"] = rosw_spectral_radius(hs, h, J)
-    info["max_stable_step_s"] = float(h_max)
-    if h * margin > h_max:
+        info["rosw_spectral_radius"] = rosw_spectral_radius(hs, h, J)  # leaves W factored for h
+        info["stable_at_margin"] = stable
+    info["max_stable_step_s"] = float(h_max)  # rosw: margin * h when stable (a lower bound)
+    if h * margin > h_max * (1 + 1e-12):
         raise InputError(source, key,
                          f"sub-step {h * 1e6:.1f} us is outside {name}'s stability region with a {margin:.1f}x "
                          f"margin: {detail}largest stable step {h_max * 1e6:.1f} us; "
