@@ -132,8 +132,11 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
         v = y[b + V]
 
         # servo amplifier (Fig. 10): reference minus measured rod position -> demanded current
-        zref = u[U_C0] + u[U_C1] * (t - t0) + u[U_A] * math.sin(u[U_W] * t + u[U_PH])
-        vref = u[U_C1] + u[U_A] * u[U_W] * math.cos(u[U_W] * t + u[U_PH])
+        zref = u[U_C0] + u[U_C1] * (t - t0)
+        vref = u[U_C1]
+        if u[U_A] != 0.0:  # the sine part only where there is one (trigonometry is a large share of the RHS)
+            zref += u[U_A] * math.sin(u[U_W] * t + u[U_PH])
+            vref += u[U_A] * u[U_W] * math.cos(u[U_W] * t + u[U_PH])
         i_d = u[U_IBIAS] + u[U_KPON] * (d[D_KP] * (zref - z) + d[D_KVFF] * vref)
         isat = d[D_ISAT]
         if i_d > isat:
@@ -253,7 +256,9 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
             f_es = -d[D_KSTOP] * (z - stroke) - d[D_BSTOP] * v
         elif z < 0.0:
             f_es = -d[D_KSTOP] * z - d[D_BSTOP] * v
-        load = u[U_L0] + u[U_L1] * (t - t0) + u[U_LA] * math.sin(u[U_LW] * t + u[U_LPH])
+        load = u[U_L0] + u[U_L1] * (t - t0)
+        if u[U_LA] != 0.0:
+            load += u[U_LA] * math.sin(u[U_LW] * t + u[U_LPH])
         q_sup = q_pa + q_pb + q_pilot
         q_drives += q_sup
         p_use = f_p * v
