@@ -213,6 +213,33 @@ def test_fast_integrator_agrees_with_radau_and_merson():
     assert errors[0] / errors[1] > 4.0
 
 
+def test_block_jacobian_equals_the_blocks_of_the_full_jacobian():
+    """The 13-probe block Jacobian of ROS34PW2 (pump block, drive blocks, the drives' supply-pressure column) equals
+    those entries of the 116-column central-difference Jacobian; the difference left is the forward difference's
+    truncation (probe 1e-6 of each state's scale; measured 1.2e-3 relative at worst, median 4e-10)."""
+    hs = HydraulicSystem()
+    hs.set_prescribed_masses([40.0] * 10)
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    hold_reference(hs, solve_equilibrium(hs, 0.3 * strokes, TABLE3_LOADS))
+    hs.set_reference(hs.U[:, M.U_C0], c1=0.05)  # moving, so the spools are off null
+    for _ in range(20):
+        hs.step_rosw(1e-3, 250e-6)
+    hs.refresh_jacobian(250e-6)
+    J, Jb = hs.jacobian(), hs.block_jacobian_matrix()
+    inside = np.zeros(J.shape, dtype=bool)
+    inside[:M.NPUMP, :M.NPUMP] = True
+    for i in range(hs.n):
+        b = hs.drive_index(i, 0)
+        inside[b:b + M.NDRV, b:b + M.NDRV] = True
+        inside[b:b + M.NDRV, M.PS] = True
+    assert not Jb[~inside].any()
+    big = inside & (np.abs(J) > 1e-9 * np.abs(J).max())
+    rel = np.abs(Jb - J)[big] / np.abs(J)[big]
+    assert rel.max() < 5e-3 and np.median(rel) < 1e-6
+    # entries that are structurally zero stay zero
+    assert np.abs(Jb[inside & (J == 0.0)]).max() < 1e-6 * np.abs(J).max()
+
+
 def test_rosw_amplification_is_the_tableau_stability_function():
     """The transformed-form stage maps in stability.py reproduce R(z) = 1 + z b^T (I - z (alpha + Gamma))^-1 1 of
     the ROS34PW2 tableau (Hairer-Wanner IV.7) on scalar problems, and the method is L-stable: |R| <= 1 on the

@@ -602,13 +602,21 @@ def _lu_solve(a, piv, x, off):
         x[off + r] = s / a[r, r]
 
 
+# Pump states probed together with a drive state that no pump row sees (the pump rows read the drives only
+# through the supply flow, which depends on spool, pilot and chamber pressures): (drive state, pump state) pairs.
+_JAC_PAIRS = np.array([(I_, XR), (PHI, VR), (OMG, Y), (VS, VY), (V, PUY)], dtype=np.int64)
+
+
 @njit(cache=True)
 def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
-    """Finite-difference block Jacobian of rhs() at (t, y), 17 evaluations for any number of drives.
+    """Finite-difference block Jacobian of rhs() at (t, y): 13 evaluations for any number of drives.
 
     scale: (nstate,) natural magnitude of each state (the probe is FD_REL * max(|y|, scale)).
     f0, yp, fp: (nstate,) scratch. Jp: (6, 6) pump block. Jd: (n, 11, 11) drive blocks (rod-velocity row with the
     diagonal mobility only). Jc: (n, 11) d f_drive / d p_s, the drives' supply-pressure column.
+    Probes: p_s alone (an exact column in every row); then each drive state of all drives at once (drives do not
+    see each other's states except through the rod mobility, whose diagonal part is rebuilt from each drive's own
+    rod force), five of them together with one pump state each (see _JAC_PAIRS).
     """
     n = D.shape[0]
     ns = y.shape[0]
@@ -618,28 +626,34 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
         frod0[i] = O[i, O_FROD]
     for k in range(ns):
         yp[k] = y[k]
-    # pump columns one by one: exact columns in every row
-    for c in range(NPUMP):
-        dlt = FD_REL * max(abs(y[c]), scale[c])
-        yp[c] = y[c] + dlt
-        rhs(t, yp, G, S, D, U, A, fp, O, OG)
-        yp[c] = y[c]
-        for r in range(NPUMP):
-            Jp[r, c] = (fp[r] - f0[r]) / dlt
-        if c == PS:
-            for i in range(n):
-                b = NPUMP + NDRV * i
-                for r in range(NDRV):
-                    Jc[i, r] = (fp[b + r] - f0[b + r]) / dlt
-    # drive columns: the same state of every drive probed at once (drives do not see each other's states except
-    # through the rod mobility, whose diagonal part is rebuilt from each drive's own rod force)
+    dlt = FD_REL * max(abs(y[PS]), scale[PS])
+    yp[PS] = y[PS] + dlt
+    rhs(t, yp, G, S, D, U, A, fp, O, OG)
+    yp[PS] = y[PS]
+    for r in range(NPUMP):
+        Jp[r, PS] = (fp[r] - f0[r]) / dlt
+    for i in range(n):
+        b = NPUMP + NDRV * i
+        for r in range(NDRV):
+            Jc[i, r] = (fp[b + r] - f0[b + r]) / dlt
     dl = np.empty(n)
     for c in range(NDRV):
+        pc = -1
+        for k in range(_JAC_PAIRS.shape[0]):
+            if _JAC_PAIRS[k, 0] == c:
+                pc = _JAC_PAIRS[k, 1]
+        if pc >= 0:
+            dlt = FD_REL * max(abs(y[pc]), scale[pc])
+            yp[pc] = y[pc] + dlt
         for i in range(n):
             b = NPUMP + NDRV * i
             dl[i] = FD_REL * max(abs(y[b + c]), scale[b + c])
             yp[b + c] = y[b + c] + dl[i]
         rhs(t, yp, G, S, D, U, A, fp, O, OG)
+        if pc >= 0:
+            yp[pc] = y[pc]
+            for r in range(NPUMP):
+                Jp[r, pc] = (fp[r] - f0[r]) / dlt
         for i in range(n):
             b = NPUMP + NDRV * i
             yp[b + c] = y[b + c]
@@ -650,16 +664,40 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
 
 @njit(cache=True)
 def _invert(w, piv, inv):
-    """inv <- w^-1 for a small square matrix (w is overwritten by its LU factors)."""
+    """inv <- w^-1 for a small square matrix by Gauss-Jordan elimination with partial pivoting (w is destroyed;
+    piv (m,) int64 scratch)."""
     m = w.shape[0]
-    _lu_factor(w, piv)
-    col = np.zeros(m)  # once per Jacobian refresh, not per sub-step
+    for r in range(m):
+        for c in range(m):
+            inv[r, c] = 0.0
+        inv[r, r] = 1.0
     for c in range(m):
-        col[:] = 0.0
-        col[c] = 1.0
-        _lu_solve(w, piv, col, 0)
+        p = c
+        big = abs(w[c, c])
+        for r in range(c + 1, m):
+            if abs(w[r, c]) > big:
+                big = abs(w[r, c])
+                p = r
+        piv[c] = p
+        if p != c:
+            for k in range(m):
+                tmp = w[c, k]
+                w[c, k] = w[p, k]
+                w[p, k] = tmp
+                tmp = inv[c, k]
+                inv[c, k] = inv[p, k]
+                inv[p, k] = tmp
+        d = 1.0 / w[c, c]
+        for k in range(m):
+            w[c, k] *= d
+            inv[c, k] *= d
         for r in range(m):
-            inv[r, c] = col[r]
+            if r != c:
+                f = w[r, c]
+                if f != 0.0:
+                    for k in range(m):
+                        w[r, k] -= f * w[c, k]
+                        inv[r, k] -= f * inv[c, k]
 
 
 @njit(cache=True)
