@@ -3,14 +3,20 @@
 Each body step of length dt:
 
 1. read the cylinder lengths and velocities from the tendons (after ``mj_forward``);
-2. ``mobility`` coupling (default): measure the constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) of the
-   body by finite differences of MuJoCo's forward dynamics (contacts, limits and the wearer's balance spring
-   included), and the tendon accelerations a_0 at the force applied now; inside the hydraulic sub-steps the rods are
-   then local states with L'' = a_0 + A (F - F_0), so the stiff oil springs are integrated by the hydraulic RK4,
-   not by the body step (numerics-and-speed.md §3.6). ``explicit`` coupling holds the rod velocity over the step
-   instead; it is stable only for omega_h dt << 1.
+2. ``mobility`` coupling (default): the constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) of the
+   body, A = J_ten H^-1 J_ten^T with H = M + J_efc^T D J_efc over the constraint rows in the quadratic state (the
+   Hessian of MuJoCo's Newton solver: contacts and limits included), or by finite differences of MuJoCo's forward
+   dynamics (``mobility_method="fd"``, and the fallback for elliptic cones or other solvers), and the tendon
+   accelerations a_0 at the force applied now; inside the hydraulic sub-steps the rods are then local states with
+   L'' = a_0 + A (F - F_0), so the stiff oil springs are integrated with the hydraulics, not by the body step
+   (numerics-and-speed.md §3.6). ``explicit`` coupling holds the rod velocity over the step instead; it is stable
+   only for omega_h dt << 1.
 3. advance all hydraulic states through their sub-steps in one compiled call;
-4. apply the impulse-averaged cylinder forces through the tendon actuators and take one ``mj_step``.
+4. apply the impulse-averaged cylinder forces through the tendon actuators and integrate (``mj_forwardSkip`` +
+   ``mj_implicit``).
+
+The per-step array work (balance spring, rod sync, force write, finiteness check) runs in the compiled kernels of
+``exo_mj.coupling_kernels`` on the MjData arrays in place.
 
 The wearer's own balancing is a soft spring-damper on the pelvis dofs toward the reference pelvis path; its force is
 recorded as "balance assistance".
@@ -25,12 +31,17 @@ import numpy as np
 
 from exo_mj import body
 from exo_mj import constants as C
+from exo_mj import coupling_kernels as K
 from exo_mj.errors import SimulationDiverged
 from exo_mj.hydraulics import model as M
 from exo_mj.hydraulics.equilibrium import solve_equilibrium
 from exo_mj.hydraulics.network import HydraulicSystem
 
 FD_FORCE = 50.0  # N, finite-difference probe of the mobility (well inside the linear range of the contacts)
+MOBILITY_METHODS = ("auto", "hessian", "fd")
+_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+# the kernels test efc_state against this value
+assert int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC) == K.CNSTRSTATE_QUADRATIC
 
 
 class CoupledSimulation:
@@ -41,15 +52,23 @@ class CoupledSimulation:
         params: HydraulicParams. reference: :class:`exo_mj.motion.Reference` on the body time grid.
         dt: body timestep (s). h: hydraulic sub-step (s). fidelity: "full" or "reduced".
         coupling: "mobility" or "explicit". balance_k, balance_c: (3,) pelvis spring / damper (x, z, pitch).
-        mobility_interval: body steps between re-measurements of the mobility A (a0 is measured every step).
+        mobility_interval: body steps between refreshes of the mobility A (a0 is measured every step; 4, the
+            scenario default, stays within 0.15 % of the range of the forces of refreshing every step).
+        mobility_method: how A (10 x 10, 1/kg) is obtained: "hessian" (from the Newton solver's constraint Hessian,
+            needs pyramidal cones, the Newton solver, no noslip and plain tendon motors), "fd" (finite differences
+            of the forward dynamics, 50 N probes, 10 extra ``mj_forwardSkip``), or "auto" (default: "hessian" where
+            the model allows it, else "fd").
+        integrator: hydraulic fixed-step method, "rosw" (ROS34PW2, default) or "rk4" (see ``HydraulicSystem.step``).
+        jacobian_refresh: largest age (s) of the hydraulics' block Jacobian (Rosenbrock-W), None: its default.
     """
 
     def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
                  balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None,
-                 mobility_interval=1):
+                 mobility_interval=4, mobility_method="auto", integrator="rosw", jacobian_refresh=None):
         self.model = model
         model.opt.timestep = dt
         self.data = mujoco.MjData(model)
+        d = self.data
         self.dt = dt
         self.h = h
         self.coupling = coupling
@@ -62,6 +81,9 @@ class CoupledSimulation:
                                   drive_names=C.CYLINDERS, fidelity=fidelity)
         if pressure_setpoint is not None:
             self.hs.set_pressure_setpoint(pressure_setpoint)
+        self.integrator = integrator
+        if jacobian_refresh is not None:
+            self.hs.jacobian_refresh = jacobian_refresh
         # MuJoCo's tendon limits are the end stops in the coupled mode
         self.hs.D[:, M.D_KSTOP] = 0.0
         self.hs.D[:, M.D_BSTOP] = 0.0
@@ -72,20 +94,65 @@ class CoupledSimulation:
         self.joint_qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in C.JOINTS])
         self.kb = np.asarray(balance_k, float)
         self.cb = np.asarray(balance_c, float)
+        self._kbc = np.array([self.kb, self.cb])
         self.force = np.zeros(10)
         self.balance = np.zeros(3)
-        self._jac = np.zeros((model.ntendon, model.nv))
-        self._jac_prev = None
+        nv = model.nv
+        self._jac = np.zeros((10, nv))  # cylinder-tendon Jacobian (m per unit dof)
+        self._jac_prev = np.zeros((10, nv))
+        self._have_jac_prev = False
         self.A = np.zeros((10, 10))
-        self._dqacc = np.zeros((model.nv, 10))
+        self._qacc0 = np.zeros(nv)
+        self._dqacc = np.zeros((nv, 10))
+        self._H = np.zeros((nv, nv))
+        self._Y = np.zeros((nv, 10))
+        self._efc_dense = np.zeros(0)  # grown on demand, for a sparse efc_J only
+        self._no_map = np.zeros(0, dtype=np.int32)  # efc rows in their own order (no islands)
         self._idx_z = np.array([M.NPUMP + M.NDRV * i + M.Z for i in range(10)])
         self._idx_v = np.array([M.NPUMP + M.NDRV * i + M.V for i in range(10)])
         self.ctrl_lo = model.actuator_ctrlrange[self.act, 0].copy()
         self.ctrl_hi = model.actuator_ctrlrange[self.act, 1].copy()
+        self._ctrl_range = np.array([self.ctrl_lo, self.ctrl_hi])
         self.ctrl_clips = 0
         self.time = 0.0  # reference time (s); negative during settling
         self.mobility_interval = int(mobility_interval)  # body steps between refreshes of A
         self._steps = 0
+        # fixed-size MjData/MjModel arrays, looked up once (the views stay valid for the MjData's life)
+        self._qpos, self._qvel, self._qacc = d.qpos, d.qvel, d.qacc
+        self._qfrc_applied, self._ctrl = d.qfrc_applied, d.ctrl
+        self._ten_J, self._ten_length, self._ten_velocity, self._M = d.ten_J, d.ten_length, d.ten_velocity, d.M
+        self._lay = K.make_layout(self.ten, self._idx_z, self._idx_v,
+                                  (model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind),
+                                  (model.M_rownnz, model.M_rowadr, model.M_colind), self.root_qadr, self.root_dofs,
+                                  (M.U_ABIAS, M.U_C0, M.U_C1, M.S_T0, M.O_FNET))
+        self._efc_sparse = bool(mujoco.mj_isSparse(model))
+        self._ref_qpos = np.ascontiguousarray(reference.qpos, dtype=float)
+        self._ref_lengths = np.ascontiguousarray(reference.lengths, dtype=float)
+        self._ref_last = len(reference.t) - 2
+        self._mob_scale = model.actuator_gear[self.act, 0] * model.actuator_gainprm[self.act, 0]
+        if mobility_method not in MOBILITY_METHODS:
+            raise ValueError(f"mobility_method must be one of {MOBILITY_METHODS}, got {mobility_method!r}")
+        why = self._hessian_unsupported()
+        if mobility_method == "hessian" and why:
+            raise ValueError(f"mobility_method='hessian' is not available for this model: {why}; use 'fd'")
+        self.mobility_method = "fd" if mobility_method == "fd" or why else "hessian"
+
+    def _hessian_unsupported(self):
+        """Why the constraint-Hessian mobility does not apply to this model ('' if it does)."""
+        m = self.model
+        if m.opt.cone != mujoco.mjtCone.mjCONE_PYRAMIDAL:
+            return "elliptic cones (the cone states have non-diagonal Hessian blocks)"
+        if m.opt.solver != mujoco.mjtSolver.mjSOL_NEWTON:
+            return "solver is not Newton"
+        if m.opt.noslip_iterations > 0:
+            return "noslip post-processing changes the accelerations"
+        a = self.act
+        if (np.any(m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_TENDON) or np.any(m.actuator_trnid[a, 0] != self.ten)
+                or np.any(m.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE)
+                or np.any(m.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED)
+                or np.any(m.actuator_forcelimited[a])):
+            return "the cylinder actuators are not plain tendon motors (force = gain x ctrl on the cylinder tendon)"
+        return ""
 
     # ------------------------------------------------------------------ setup
     def start(self, settle_time=0.0):
@@ -120,7 +187,11 @@ class CoupledSimulation:
         self.force[:] = loads
         d.ctrl[self.act] = loads
         mujoco.mj_forward(m, d)
-        self._mobility()  # the rod mobility at the start posture (for the start-up stability check)
+        # the rod mobility at the start posture (for the start-up stability check); J here is the first J_prev
+        if self.coupling == "mobility":
+            self._refresh_mobility()
+        K.tendon_jacobian(self._ten_J, self._lay, self._jac_prev)
+        self._have_jac_prev = True
         hs.A[:, :] = self.A if self.coupling == "mobility" else 0.0
 
     def settle(self, settle_time):
@@ -134,84 +205,108 @@ class CoupledSimulation:
         hs.clamps[:] = 0
         self.time = 0.0
 
+    # ------------------------------------------------------------------ mobility
+    def _refresh_mobility(self):
+        """Refresh self.A (10 x 10, 1/kg) at the present forward pass; returns the accelerations (nv,) at the
+        applied force (MjData.qacc, or its saved copy where the finite-difference probes overwrite it)."""
+        if self.mobility_method == "hessian" and self._mobility_hessian(self.A):
+            return self._qacc
+        return self._mobility_fd(self.A)
+
+    def _mobility_hessian(self, out):
+        """A = J_ten H^-1 J_ten^T (10 x 10, 1/kg) into ``out`` from the constraint Hessian of the last forward pass
+        (exo_mj.coupling_kernels.hessian_mobility). Returns False where H is not positive definite."""
+        m, d = self.model, self.data
+        nefc = d.nefc
+        efc_J = d.efc_J
+        if self._efc_sparse and nefc:
+            nv = m.nv
+            if self._efc_dense.size < nefc * nv:
+                self._efc_dense = np.zeros(2 * nefc * nv)
+            efc_J = self._efc_dense[:nefc * nv]
+            mujoco.mju_sparse2dense(efc_J.reshape(nefc, nv), d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr,
+                                    d.efc_J_colind)
+        # with islands (MuJoCo >= 3.2) the solver runs on the iefc_* arrays and d.efc_state is not brought up to
+        # date (MuJoCo 4.0.1: rows with force -D jar != 0 left at SATISFIED), so take the states it really used
+        if d.nisland:
+            return K.hessian_mobility(self._ten_J, self._lay, self._jac, self._mob_scale, self._M, efc_J, d.iefc_D,
+                                      d.iefc_state, d.map_iefc2efc, self._H, self._Y, out)
+        return K.hessian_mobility(self._ten_J, self._lay, self._jac, self._mob_scale, self._M, efc_J, d.efc_D,
+                                  d.efc_state, self._no_map, self._H, self._Y, out)
+
+    def _mobility_fd(self, out, probe=FD_FORCE, central=False):
+        """A = dL''/dF (10 x 10, 1/kg) into ``out`` by finite differences of the forward dynamics (``probe`` N on
+        each actuator in turn, one-sided or central). Returns a copy (nv,) of the accelerations at the applied
+        force; MjData.qacc and the efc arrays are left at the last probe."""
+        m, d = self.model, self.data
+        K.tendon_jacobian(self._ten_J, self._lay, self._jac)
+        qacc0 = self._qacc0
+        qacc0[:] = d.qacc
+        dq = self._dqacc
+        for j in range(10):
+            a = self.act[j]
+            base = d.ctrl[a]
+            d.ctrl[a] = base + probe
+            mujoco.mj_forwardSkip(m, d, _STAGE_VEL, 1)
+            dq[:, j] = d.qacc
+            if central:
+                d.ctrl[a] = base - probe
+                mujoco.mj_forwardSkip(m, d, _STAGE_VEL, 1)
+                dq[:, j] -= d.qacc
+            d.ctrl[a] = base
+        if central:
+            dq /= 2.0
+        else:
+            dq -= qacc0[:, None]
+        np.matmul(self._jac, dq, out=out)
+        out /= probe
+        return qacc0
+
+    def measure_mobility(self, method="hessian", probe=FD_FORCE, central=False):
+        """The mobility (10 x 10, 1/kg) at the present forward pass by ``method`` ("hessian" or "fd"), without
+        touching self.A; call right after ``mj_forward``. "fd" leaves MjData at its last probe."""
+        out = np.zeros((10, 10))
+        if method == "hessian":
+            if self._hessian_unsupported() or not self._mobility_hessian(out):
+                raise ValueError("the constraint-Hessian mobility is not available here")
+        else:
+            self._mobility_fd(out, probe=probe, central=central)
+        return out
+
     # ------------------------------------------------------------------ one body step
     def _ref_index(self, t):
         """Index of the reference sample at time t (the reference is sampled on the body's time grid)."""
-        return min(max(int(round(t / self.dt)), 0), len(self.ref.t) - 2)
-
-    def _balance_force(self, k):
-        d = self.data
-        q_ref = self.ref.qpos[k, self.root_qadr]
-        qd_ref = (self.ref.qpos[k + 1, self.root_qadr] - q_ref) / self.dt
-        return self.kb * (q_ref - d.qpos[self.root_qadr]) + self.cb * (qd_ref - d.qvel[self.root_dofs])
-
-    def _mobility(self, refresh=True):
-        """Tendon accelerations a0 (10,) at the applied force and, for the mobility coupling (when ``refresh``), the
-        constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) by finite differences of the forward
-        dynamics."""
-        m, d = self.model, self.data
-        mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
-        J = self._jac[self.ten]
-        if self._jac_prev is None:
-            self._jac_prev = J.copy()
-        jdot_qdot = (J - self._jac_prev) @ d.qvel / self.dt
-        self._jac_prev[:] = J
-        qacc0 = d.qacc.copy()
-        a0 = J @ qacc0 + jdot_qdot
-        if self.coupling == "mobility" and refresh:
-            dq = self._dqacc
-            for j in range(10):
-                a = self.act[j]
-                base = d.ctrl[a]
-                d.ctrl[a] = base + FD_FORCE
-                mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
-                dq[:, j] = d.qacc
-                d.ctrl[a] = base
-            dq -= qacc0[:, None]
-            np.matmul(J, dq, out=self.A)
-            self.A /= FD_FORCE
-        return a0
+        return min(max(int(round(t / self.dt)), 0), self._ref_last)
 
     def step(self, settle=False):
         """Advance body and hydraulics by one body step (during settling the reference is held at t = 0)."""
         m, d, hs = self.model, self.data, self.hs
         t = self.time
         k = 0 if settle else self._ref_index(t)
-        self.balance[:] = self._balance_force(k)
-        d.qfrc_applied[self.root_dofs] = self.balance
+        K.balance_force(self._ref_qpos, k, self.dt, self._lay, self._kbc, self._qpos, self._qvel, self._qfrc_applied,
+                        self.balance)
         mujoco.mj_checkPos(m, d)
         mujoco.mj_checkVel(m, d)
         mujoco.mj_forward(m, d)
-        vel = d.ten_velocity[self.ten]
-        a0 = self._mobility(refresh=self._steps % self.mobility_interval == 0)
+        couple = self.coupling == "mobility"
+        qacc0 = self._qacc
+        if couple and self._steps % self.mobility_interval == 0:
+            qacc0 = self._refresh_mobility()
         self._steps += 1
-        idx_z, idx_v = self._idx_z, self._idx_v
-        hs.y[idx_z] = d.ten_length[self.ten] - self.l_min
-        hs.y[idx_v] = vel
-        if self.coupling == "mobility":
-            hs.A[:, :] = self.A
-            hs.U[:, M.U_ABIAS] = a0 - self.A @ self.force
-        # reference: cylinder lengths -> rod positions, linear over the step
-        l_ref = self.ref.lengths[k]
-        hs.U[:, M.U_C0] = l_ref - self.l_min
-        hs.U[:, M.U_C1] = 0.0 if settle else (self.ref.lengths[k + 1] - l_ref) / self.dt
-        hs.S[M.S_T0] = hs.t
-        avg = hs.step_rk4(self.dt, self.h)
-        f = avg[:, M.O_FNET]
-        over = (f < self.ctrl_lo) | (f > self.ctrl_hi)
-        if over.any():
-            self.ctrl_clips += int(over.sum())
-        self.force[:] = f
-        d.ctrl[self.act] = f
+        K.sync_rods(self.dt, k, settle, couple, hs.t, self._have_jac_prev, self._lay, self._ten_J, self._ten_length,
+                    self._ten_velocity, self._qvel, qacc0, self.l_min, self._ref_lengths, self._jac, self._jac_prev,
+                    self.A, self.force, hs.y, hs.U, hs.A, hs.S)
+        self._have_jac_prev = True
+        avg = hs.step(self.dt, self.h, self.integrator)
+        self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
         # the positions and velocities are those of mj_forward above: recompute only actuation and
         # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)
-        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        mujoco.mj_forwardSkip(m, d, _STAGE_VEL, 0)
         mujoco.mj_checkAcc(m, d)
         mujoco.mj_implicit(m, d)
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            bad = np.flatnonzero(~np.isfinite(d.qpos))
-            k = int(bad[0]) if bad.size else 0
-            raise SimulationDiverged(t, f"body.qpos[{k}]", float(d.qpos[k]), reason="non-finite body state")
+        bad = K.first_nonfinite(self._qpos, self._qvel)
+        if bad >= 0:
+            raise SimulationDiverged(t, f"body.qpos[{bad}]", float(d.qpos[bad]), reason="non-finite body state")
         self.time = t + self.dt
 
     # ------------------------------------------------------------------ measurements

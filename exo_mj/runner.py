@@ -15,6 +15,7 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from exo_mj import constants as C
 from exo_mj import scenario as scn
@@ -35,23 +36,31 @@ BODY = {"balance_force_x": "N", "balance_force_z": "N", "balance_moment_pitch": 
 
 
 class Recorder:
-    """Preallocated time series. Per-cylinder quantities are (n, 10) blocks, per-joint quantities (n, 10);
-    :meth:`channels` expands them into the bundle's flat ``<cyl>.<quantity>`` channels."""
+    """Preallocated time series. Global quantities are (n,) arrays, per-cylinder quantities (n, 10) blocks,
+    per-joint quantities (n, 10); :meth:`channels` expands them into the bundle's flat ``<cyl>.<quantity>`` channels.
+
+    The arrays of each kind are views into one block (``glob_block`` (n_glob, n), ``cyl_block`` (9, n, 10),
+    ``joint_block`` (2, n, 10)), so that the compiled body-run writer (:func:`_record_body_sample`) takes three
+    arrays instead of 25; rows follow the order of ``glob`` / ``cyl`` / ``joint``."""
 
     def __init__(self, n, with_body, nq=0):
         self.n = n
         self.k = 0
-        self.glob = {name: np.zeros(n) for name in GLOBAL}
-        self.cyl = {q: np.zeros((n, len(CYL))) for q in PER_CYL}
+        names = list(GLOBAL) + (list(BODY) if with_body else [])
+        self.glob_block = np.zeros((len(names), n))
+        self.glob = {name: self.glob_block[i] for i, name in enumerate(names)}
+        self.cyl_block = np.zeros((len(PER_CYL), n, len(CYL)))
+        self.cyl = {q: self.cyl_block[i] for i, q in enumerate(PER_CYL)}
         self.units = dict(GLOBAL)
         for c in CYL:
             for q, u in PER_CYL.items():
                 self.units[f"{c}.{q}"] = u
         self.joint = {}
+        self.joint_block = None
         if with_body:
-            self.glob.update({name: np.zeros(n) for name in BODY})
             self.units.update(BODY)
-            self.joint = {"angle": np.zeros((n, len(C.JOINTS))), "torque": np.zeros((n, len(C.JOINTS)))}
+            self.joint_block = np.zeros((2, n, len(C.JOINTS)))
+            self.joint = {"angle": self.joint_block[0], "torque": self.joint_block[1]}
             for j in C.JOINTS:
                 self.units[f"joint.{j}.angle"] = "rad"
                 self.units[f"joint.{j}.torque"] = "N m"
@@ -99,6 +108,86 @@ def _record_hydraulics(rec, k, t, hs, avg, avg_g, lengths, ref_lengths, velociti
         c[q][k] = hs.y[idx]
 
 
+# rows of the index array of _record_body_sample
+(_R_GLOB, _R_CYL, _R_SRC, _R_PA, _R_PB, _R_XS, _R_I, _R_TEN, _R_JQ, _R_JD, _NR) = range(11)
+_GLOB_ORDER = ("time", "supply_pressure", "pump_flow", "pressure_setpoint", "pump_power", "useful_power",
+               "swashplate_angle", "balance_force_x", "balance_force_z", "balance_moment_pitch", "pelvis_height",
+               "pelvis_x", "pelvis_height_reference")
+_CYL_ORDER = ("length", "reference_length", "velocity", "force", "p_a", "p_b", "spool", "current", "useful_power")
+
+
+def _body_record_index(rec, sim, root_z, root_x):
+    """The int64 index array (_NR, width) of :func:`_record_body_sample`: recorder rows, source columns and
+    addresses, each row left-aligned."""
+    gi = [list(rec.glob).index(name) for name in _GLOB_ORDER]
+    ci = [list(rec.cyl).index(q) for q in _CYL_ORDER]
+    src = [M.PS, M.S_PSET, M.OG_QPUMP, M.OG_PPUMP, M.OG_GAMMA, M.O_FNET, M.O_PUSE, root_z, root_x]
+    rows = [gi, ci, src, *(_IDX[q] for q in ("p_a", "p_b", "spool", "current")), sim.ten, sim.joint_qadr,
+            sim.joint_dofs]
+    out = np.full((_NR, max(len(r) for r in rows)), -1, dtype=np.int64)
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
+
+
+@njit(cache=True)
+def _record_body_sample(k, t, useful_power, glob, cyl, joint, qpos_rec, idx, y, S, avg, avg_g, ten_length,
+                        ten_velocity, ref_lengths, ref_qpos, kr, qpos, qfrc_actuator, balance):
+    """Write sample k of a body run (what _record_hydraulics and the body channels record, same values).
+
+    Args:
+        k: sample index. t: time (s). useful_power: total useful power (W; summed by numpy, as before).
+        glob, cyl, joint: the recorder blocks (n_glob, n), (9, n, 10), (2, n, 10); qpos_rec (n, nq).
+        idx: :func:`_body_record_index`. y, S, avg, avg_g: hydraulic state, globals and step-averaged outputs.
+        ten_length, ten_velocity, qpos, qfrc_actuator: MjData arrays. ref_lengths (nt, 10), ref_qpos (nt, nq):
+        the reference, sample kr. balance: (3,) balance force (N, N, N m).
+    """
+    g = idx[_R_GLOB]
+    src = idx[_R_SRC]
+    glob[g[0], k] = t
+    glob[g[1], k] = y[src[0]]
+    glob[g[2], k] = avg_g[src[2]]
+    glob[g[3], k] = S[src[1]]
+    glob[g[4], k] = avg_g[src[3]]
+    glob[g[5], k] = useful_power
+    glob[g[6], k] = avg_g[src[4]]
+    glob[g[7], k] = balance[0]
+    glob[g[8], k] = balance[1]
+    glob[g[9], k] = balance[2]
+    glob[g[10], k] = qpos[src[7]]
+    glob[g[11], k] = qpos[src[8]]
+    glob[g[12], k] = ref_qpos[kr, src[7]]
+    c = idx[_R_CYL]
+    for i in range(cyl.shape[2]):
+        r = idx[_R_TEN, i]
+        cyl[c[0], k, i] = ten_length[r]
+        cyl[c[1], k, i] = ref_lengths[kr, i]
+        cyl[c[2], k, i] = ten_velocity[r]
+        cyl[c[3], k, i] = avg[i, src[5]]
+        cyl[c[4], k, i] = y[idx[_R_PA, i]]
+        cyl[c[5], k, i] = y[idx[_R_PB, i]]
+        cyl[c[6], k, i] = y[idx[_R_XS, i]]
+        cyl[c[7], k, i] = y[idx[_R_I, i]]
+        cyl[c[8], k, i] = avg[i, src[6]]
+    for j in range(joint.shape[2]):
+        joint[0, k, j] = qpos[idx[_R_JQ, j]]
+        joint[1, k, j] = qfrc_actuator[idx[_R_JD, j]]
+    for j in range(qpos.size):
+        qpos_rec[k, j] = qpos[j]
+
+
+@njit(cache=True)
+def _bounds_violated(y, p_idx, p_max, x_idx, x_max):
+    """True if a pressure y[p_idx] exceeds p_max or a spool |y[x_idx]| exceeds x_max (NaN compares False)."""
+    for i in p_idx:
+        if y[i] > p_max:
+            return True
+    for i in x_idx:
+        if abs(y[i]) > x_max:
+            return True
+    return False
+
+
 class BoundsCheck:
     """Divergence beyond physical bounds: a pressure above 1.5x the relief setting, a spool beyond its stops."""
 
@@ -112,6 +201,8 @@ class BoundsCheck:
 
     def __call__(self, t):
         y = self.hs.y
+        if not _bounds_violated(y, self.p_idx, self.p_max, self.x_idx, self.x_max):
+            return  # the common case, compiled; the numpy tests below name the culprit
         if (y[self.p_idx] > self.p_max).any():
             k = int(self.p_idx[np.argmax(y[self.p_idx] > self.p_max)])
             raise SimulationDiverged(t, self.names[k], y[k], drive=self._drive(k),
@@ -161,6 +252,10 @@ def simulate_body(sc, progress=None):
                             heel_support_m=sc["body"]["heel_support"])
     s = sc["sim"]
     dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
+    if s["integrator"] == "merson":
+        raise InputError(sc["_source"], "sim.integrator", "body-driven runs use a fixed-step method: allowed rosw, rk4 "
+                         "(merson is for the prescribed-load paper modes)")
+
     m = sc["motion"]
     if sc[""]["mode"] == "standup":
         ref = motion.standup(model, dt, T + dt, period=m["period"], arm_raise=m["arm_raise"],
@@ -172,12 +267,15 @@ def simulate_body(sc, progress=None):
     sim = CoupledSimulation(model, params, ref, dt, h, fidelity=s["fidelity"], coupling=s["coupling"],
                             balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
                             pressure_setpoint=sc["hydraulics"]["pressure_setpoint"],
-                            mobility_interval=s["mobility_interval"])
+                            mobility_interval=s["mobility_interval"],
+                            integrator=s["integrator"],
+                            jacobian_refresh=s["jacobian_refresh"])
     try:
         sim.prepare()
     except EquilibriumError as exc:
         raise InputError(sc["_source"], "start posture", f"the hydraulics cannot hold the start posture: {exc}") from None
-    stability = check_substep(sim.hs, h, source=sc["_source"])  # before any stepping: refuse unstable steps
+    # before any stepping: refuse unstable steps
+    stability = check_substep(sim.hs, h, source=sc["_source"], integrator=s["integrator"])
     sim.settle(s["settle_time"])
     info = {"stability": stability,
             "hydraulic_natural_frequencies_Hz": (sim.natural_frequencies() / (2 * math.pi)).tolist(),
@@ -188,6 +286,10 @@ def simulate_body(sc, progress=None):
     hs, d = sim.hs, sim.data
     root_z = model.jnt_qposadr[model.joint("root_z").id]
     root_x = model.jnt_qposadr[model.joint("root_x").id]
+    rec_idx = _body_record_index(rec, sim, root_z, root_x)
+    ref_lengths = np.ascontiguousarray(ref.lengths, dtype=float)
+    ref_qpos = np.ascontiguousarray(ref.qpos, dtype=float)
+    ten_length, ten_velocity, qpos, qfrc_actuator = d.ten_length, d.ten_velocity, d.qpos, d.qfrc_actuator
     error = None
     check = BoundsCheck(hs)
     schedule = setpoint_schedule(sc)
@@ -196,19 +298,12 @@ def simulate_body(sc, progress=None):
     try:
         for step in range(n_steps + 1):
             if step % every == 0:
-                k = rec.k
-                kr = sim._ref_index(sim.time)
-                q_ref, l_ref = ref.qpos[kr], ref.lengths[kr]
-                _record_hydraulics(rec, k, sim.time, hs, hs.avg, hs.avg_g, d.ten_length[sim.ten], l_ref,
-                                   d.ten_velocity[sim.ten])
-                D = rec.data
-                D["balance_force_x"][k], D["balance_force_z"][k], D["balance_moment_pitch"][k] = sim.balance
-                D["pelvis_height"][k] = d.qpos[root_z]
-                D["pelvis_x"][k] = d.qpos[root_x]
-                D["pelvis_height_reference"][k] = q_ref[root_z]
-                rec.joint["angle"][k] = d.qpos[sim.joint_qadr]
-                rec.joint["torque"][k] = sim.joint_torques()
-                rec.qpos[k] = d.qpos
+                # one compiled call writes the sample (same values as _record_hydraulics + the body channels)
+                avg = hs.avg
+                _record_body_sample(rec.k, sim.time, avg[:, M.O_PUSE].sum(), rec.glob_block, rec.cyl_block,
+                                    rec.joint_block, rec.qpos, rec_idx, hs.y, hs.S, avg, hs.avg_g, ten_length,
+                                    ten_velocity, ref_lengths, ref_qpos, sim._ref_index(sim.time), qpos,
+                                    qfrc_actuator, sim.balance)
                 rec.k += 1
                 check(sim.time)
                 if progress:
@@ -318,7 +413,8 @@ def simulate_prescribed(sc, progress=None):
         hs.set_load(0.0, amp=amps, omega=2 * math.pi * freq, phase=phase)
         desc = ("paper mode 2: sine-law loads (2 Hz legs, 1 Hz arms) in phase with the rod velocity, inputs and loads "
                 "of opposite sides 180 deg apart")
-    info = {"stability": check_substep(hs, s["hydraulic_substep"], source=sc["_source"]),
+    hs.jacobian_refresh = s["jacobian_refresh"]
+    info = {"stability": check_substep(hs, s["hydraulic_substep"], source=sc["_source"], integrator=s["integrator"]),
             "lumped_mass_kg": masses.tolist(), "lumped_mass_source": mass_source, "reference": desc,
             "model": None, "total_weight_N": None, "warnings": {}, "hydraulic_states": hs.n_active_states}
     hs.reset_ledger()
@@ -331,8 +427,8 @@ def simulate_prescribed(sc, progress=None):
     schedule = setpoint_schedule(sc)
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
-    integrate = (lambda: hs.step_rk4(dt, s["hydraulic_substep"])) if s["integrator"] == "rk4" else \
-        (lambda: hs.step_merson(dt, rtol=s["merson_rtol"]))
+    integrate = (lambda: hs.step_merson(dt, rtol=s["merson_rtol"])) if s["integrator"] == "merson" else \
+        (lambda: hs.step(dt, s["hydraulic_substep"], s["integrator"]))
     try:
         idx_z = np.array([hs.drive_index(i, M.Z) for i in range(hs.n)])
         idx_v = np.array([hs.drive_index(i, M.V) for i in range(hs.n)])

@@ -87,7 +87,9 @@ def test_divergence_keeps_partial_results(tmp_path):
     """A position loop gain far beyond 2 zeta omega_h of the hip drive makes the loop unstable: the run stops with
     the state and time that went wrong and keeps what it computed."""
     out = tmp_path / "div"
-    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0")
+    # RK4: the Rosenbrock-W start-up check already refuses this gain (exit 2), RK4's check sees only its own limit
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0",
+              "--set", 'sim.integrator="rk4"', "--set", "sim.hydraulic_substep=2e-5")
     assert res.returncode == 1, res.stderr
     assert "diverged" in res.stderr and "Traceback" not in res.stderr
     s = json.loads((out / "summary.json").read_text())
@@ -136,9 +138,12 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
 
     out = tmp_path / "int"
     proc = subprocess.Popen([sys.executable, "-m", "exo_mj", "run", "scenarios/paper_walk.toml", "--out", str(out),
-                             "--set", "duration=200.0", "--set", "sim.record_rate=200.0"], cwd=REPO, env=ENV,
+                             "--set", "duration=600.0", "--set", "sim.record_rate=200.0"], cwd=REPO, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(12.0)  # past the start-up (a few s, more with a cold numba cache), well inside the ~50 s time loop
+    # the first progress line comes 3 s into the time loop (~25 s long): interrupt then
+    t0 = time.monotonic()
+    while "real time" not in proc.stderr.readline():
+        assert proc.poll() is None and time.monotonic() - t0 < 300, "no progress line"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -146,4 +151,4 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and (out / "INCOMPLETE").exists()
     data = np.load(out / "timeseries.npz")
-    assert 0 < data["time"][-1] < 200.0
+    assert 0 < data["time"][-1] < 600.0

@@ -88,9 +88,10 @@ def test_start_from_the_static_loads(standup_run):
 
 
 def test_convergence_halving_both_steps():
-    """Halving the body step and the hydraulic sub-step changes forces and joint angles < 2 % RMS of their range."""
+    """Halving the body step and the hydraulic sub-step (defaults 0.5 ms / 250 us) changes forces and joint angles
+    < 2 % RMS of their range."""
     runs = []
-    for dt, h in ((5e-4, 3.125e-5), (2.5e-4, 1.5625e-5)):
+    for dt, h in ((5e-4, 2.5e-4), (2.5e-4, 1.25e-4)):
         sc = _scenario(f"sim.body_timestep={dt}", f"sim.hydraulic_substep={h}", "sim.record_rate=500.0")
         rec, hs, info, err = runner.simulate_body(sc)
         assert err is None
@@ -104,6 +105,25 @@ def test_convergence_halving_both_steps():
             rng = ref.max() - ref.min()
             err = np.sqrt(np.mean((a[key][:n] - ref) ** 2)) / rng
             assert err < 0.02, f"{key}: {err:.4f}"
+
+
+def test_rosenbrock_default_agrees_with_fine_rk4():
+    """The default hydraulic integrator (ROS34PW2 with the block Jacobian, 250 us) against RK4 at 31.25 us (4x
+    inside its stability limit) over 1 s of the coupled stand-up: cylinder forces, chamber pressures and spools
+    within 1e-3 RMS of their range (measured: forces 2.8e-4, chamber pressures 3.6e-4, spools 6e-5), joint angles
+    within 10 urad (measured 3 urad)."""
+    runs = []
+    for extra in ((), ('sim.integrator="rk4"', "sim.hydraulic_substep=3.125e-5")):
+        rec, hs, info, err = runner.simulate_body(_scenario("duration=1.0", *extra))
+        assert err is None
+        runs.append(rec.channels())
+    rosw, rk4 = runs
+    for key in rk4:
+        if key.endswith((".force", ".p_a", ".p_b", ".spool")):
+            r = rk4[key]
+            assert np.sqrt(np.mean((rosw[key] - r) ** 2)) / (r.max() - r.min()) < 1e-3, key
+        if key.startswith("joint.") and key.endswith(".angle"):
+            assert np.abs(rosw[key] - rk4[key]).max() < 1e-5, key  # rad
 
 
 def test_run_bundle_with_a_small_video(tmp_path):
@@ -141,3 +161,74 @@ def test_mobility_coupling_agrees_with_a_fine_explicit_reference():
             assert np.sqrt(np.mean((mob[key][:n] - r) ** 2)) / (r.max() - r.min()) < 0.05, key
         if key.startswith("joint.") and key.endswith(".angle"):
             assert np.abs(mob[key][:n] - ref[key][:n]).max() < 1e-3, key  # rad
+
+
+def _standup_model():
+    from exo_mj import body
+
+    sc = _scenario()
+    return body.load_model(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
+                           heel_support_m=sc["body"]["heel_support"])
+
+
+def _coupled_sim(model=None, **kw):
+    """A CoupledSimulation of the stand-up scenario, prepared and settled for 0.05 s (feet on the ground)."""
+    from exo_mj import motion
+    from exo_mj.coupling import CoupledSimulation
+
+    sc = _scenario()
+    s, m = sc["sim"], sc["motion"]
+    model = _standup_model() if model is None else model
+    dt = s["body_timestep"]
+    ref = motion.standup(model, dt, 1.0, period=m["period"], arm_raise=m["arm_raise"], elbow_flex=m["elbow_flex"],
+                         balance=m["balance_ankle"])
+    sim = CoupledSimulation(model, runner._params(sc), ref, dt, s["hydraulic_substep"], integrator=s["integrator"],
+                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
+                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"], **kw)
+    sim.prepare()
+    sim.settle(0.05)
+    return sim
+
+
+def test_hessian_mobility_equals_finite_differences():
+    """The constrained mobility from the Newton solver's constraint Hessian, A = J_ten (M + J^T D J)^-1 J_ten^T,
+    against finite differences of MuJoCo's forward dynamics, 0.3 s into the stand-up with both feet in contact
+    (48 pyramidal contact rows). Measured: largest entry difference 2e-13 of the largest entry (central, 1 N
+    probes) and 1e-14 (one-sided, 50 N); over a whole stand-up the 1 N central difference stays < 1e-10 in all but
+    the few steps where a probe flips a contact row's state."""
+    import mujoco
+
+    sim = _coupled_sim()
+    assert sim.mobility_method == "hessian"
+    for _ in range(600):
+        sim.step()
+    m, d = sim.model, sim.data
+    mujoco.mj_forward(m, d)
+    assert d.nefc >= 48 and m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    a_h = sim.measure_mobility("hessian")
+    assert np.all(np.diag(a_h) > 0) and np.array_equal(a_h, a_h.T)
+    for probe, central in ((1.0, True), (50.0, False)):
+        mujoco.mj_forward(m, d)
+        a_fd = sim.measure_mobility("fd", probe=probe, central=central)
+        assert np.abs(a_fd - a_h).max() <= 1e-9 * np.abs(a_h).max(), (probe, central)
+
+    # the same with MuJoCo's sparse constraint Jacobian (converted to dense rows for the Hessian)
+    model = _standup_model()
+    model.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
+    sparse = _coupled_sim(model=model)
+    assert mujoco.mj_isSparse(sparse.model)
+    for name in ("qpos", "qvel", "ctrl", "qfrc_applied", "qacc_warmstart"):
+        getattr(sparse.data, name)[:] = getattr(d, name)
+    mujoco.mj_forward(sparse.model, sparse.data)
+    np.testing.assert_allclose(sparse.measure_mobility("hessian"), a_h, rtol=0, atol=1e-12 * np.abs(a_h).max())
+
+
+def test_mobility_falls_back_to_finite_differences_for_elliptic_cones():
+    import mujoco
+
+    model = _standup_model()
+    model.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    sim = _coupled_sim(model=model)
+    assert sim.mobility_method == "fd"
+    with pytest.raises(ValueError, match="elliptic"):
+        _coupled_sim(model=model, mobility_method="hessian")
