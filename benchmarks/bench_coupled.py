@@ -3,15 +3,14 @@
 * coupled: scenarios/standup.toml as `exo-mj run` does it (full hydraulics, mobility coupling), recording on;
 * MuJoCo only: the same model with the 10 tendon motors turned into MuJoCo's built-in position actuators
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep.
-Prints the real-time factors and their ratio; --json prints one JSON object. --profile adds where the time goes.
+Prints the best real-time factors of --repeats alternating pairs and their ratio (and every pair); --json prints one
+JSON object. --profile adds where one body step's time goes, each part timed alone at the same state.
 Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile]
 """
 
 import argparse
-import cProfile
 import json
 import os
-import pstats
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -50,39 +49,79 @@ def mujoco_only(sc):
     return T / (time.perf_counter() - t0)
 
 
-def profile(sc):
-    pr = cProfile.Profile()
-    pr.enable()
-    runner.simulate_body(sc)
-    pr.disable()
-    st = pstats.Stats(pr)
-    groups = {"hydraulics (compiled sub-steps)": ("advance_rk4",), "MuJoCo (forward, FD mobility, integrate)":
-              ("mj_forward", "mj_forwardSkip", "mj_implicit", "mj_check", "mju_sparse2dense"),
-              "recording": ("_record_hydraulics", "__call__"), "start-up (equilibrium, stability check)":
-              ("eigvals", "solve_equilibrium", "jacobian")}
-    total = st.total_tt
-    out = {}
-    for name, keys in groups.items():
-        out[name] = sum(v[2] for (f, _, func), v in st.stats.items() if any(k in func for k in keys)) / total
-    out["glue and other (Python)"] = 1.0 - sum(out.values())
+def breakdown(sc, n=2000):
+    """Where one body step's time goes: each part timed alone, n times, at the same state 0.5 s into the stand-up
+    (state restored between parts); 'glue' is the whole step minus the parts. Microseconds per body step."""
+    from exo_mj.coupling import CoupledSimulation
+
+    model = body.load_model(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
+                            heel_support_m=sc["body"]["heel_support"])
+    s, m = sc["sim"], sc["motion"]
+    dt = s["body_timestep"]
+    ref = motion.standup(model, dt, 3.0 + dt, period=m["period"], arm_raise=m["arm_raise"],
+                         elbow_flex=m["elbow_flex"], balance=m["balance_ankle"])
+    sim = CoupledSimulation(model, runner._params(sc), ref, dt, s["hydraulic_substep"],
+                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
+                            mobility_interval=s["mobility_interval"], integrator=s["integrator"],
+                            jacobian_refresh=s["jacobian_refresh"])
+    sim.prepare()
+    sim.settle(s["settle_time"])
+    for _ in range(1000):
+        sim.step()
+    d, hs = sim.data, sim.hs
+    saved = (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), hs.y.copy(), hs.t)
+
+    def restore():
+        d.qpos[:], d.qvel[:], d.ctrl[:], hs.y[:] = saved[:4]
+        hs.t = saved[4]
+        mujoco.mj_forward(model, d)
+
+    def per_call(fn, calls=n):
+        restore()
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        return (time.perf_counter() - t0) / calls * 1e6
+
+    out = {"MuJoCo mj_forward": per_call(lambda: mujoco.mj_forward(model, d)),
+           "MuJoCo mj_forwardSkip (new force) + mj_implicit": per_call(
+               lambda: (mujoco.mj_forwardSkip(model, d, mujoco.mjtStage.mjSTAGE_VEL, 0), mujoco.mj_implicit(model, d))),
+           "mobility refresh (per step, 1 in mobility_interval)": per_call(sim._refresh_mobility) / s["mobility_interval"],
+           "hydraulics (compiled sub-steps, Jacobian refreshes included)": per_call(
+               lambda: hs.step(dt, s["hydraulic_substep"], s["integrator"]))}
+    restore()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        sim.step()
+    total = (time.perf_counter() - t0) / n * 1e6
+    out["glue (balance, rod sync, force write, checks, Python)"] = total - sum(out.values())
+    out["whole body step"] = total
     return out
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--profile", action="store_true", help="add the per-part breakdown of one body step")
+    ap.add_argument("--repeats", type=int, default=3, help="coupled / MuJoCo-only pairs, alternating")
     args = ap.parse_args()
     sc = scn.load("scenarios/standup.toml")
     sc["_source"] = "scenarios/standup.toml"
     coupled(sc)  # warm-up: numba cache, MuJoCo
-    rtf, info = coupled(sc)
-    rtf_mj = mujoco_only(sc)
+    pairs = []
+    for _ in range(args.repeats):  # alternate, so the VM's load drifts hit both alike
+        rtf, info = coupled(sc)
+        pairs.append((rtf, mujoco_only(sc)))
+    rtf = max(p[0] for p in pairs)
+    rtf_mj = max(p[1] for p in pairs)
     out = {"realtime_factor": rtf, "mujoco_only_realtime_factor": rtf_mj, "ratio_to_mujoco_only": rtf / rtf_mj,
+           "realtime_factor_all_runs": [p[0] for p in pairs], "mujoco_only_all_runs": [p[1] for p in pairs],
+           "ratio_per_pair": [p[0] / p[1] for p in pairs],
            "body_timestep_s": sc["sim"]["body_timestep"], "hydraulic_substep_s": sc["sim"]["hydraulic_substep"],
-           "setup_wall_time_s": info["setup_wall_time_s"]}
+           "hydraulic_integrator": sc["sim"]["integrator"], "setup_wall_time_s": info["setup_wall_time_s"]}
     if args.profile:
-        out["time_fractions"] = profile(sc)
+        out["breakdown_us_per_body_step"] = breakdown(sc)
     print(json.dumps(out, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
 
 

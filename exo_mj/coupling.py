@@ -282,7 +282,7 @@ class CoupledSimulation:
         """Advance body and hydraulics by one body step (during settling the reference is held at t = 0)."""
         m, d, hs = self.model, self.data, self.hs
         t = self.time
-        k = 0 if settle else self._ref_index(t)
+        k = 0 if settle else min(max(int(round(t / self.dt)), 0), self._ref_last)  # = self._ref_index(t)
         K.balance_force(self._ref_qpos, k, self.dt, self._lay, self._kbc, self._qpos, self._qvel, self._qfrc_applied,
                         self.balance)
         mujoco.mj_checkPos(m, d)

@@ -131,12 +131,12 @@ def _body_record_index(rec, sim, root_z, root_x):
 
 
 @njit(cache=True)
-def _record_body_sample(k, t, useful_power, glob, cyl, joint, qpos_rec, idx, y, S, avg, avg_g, ten_length,
+def _record_body_sample(k, t, glob, cyl, joint, qpos_rec, idx, y, S, avg, avg_g, ten_length,
                         ten_velocity, ref_lengths, ref_qpos, kr, qpos, qfrc_actuator, balance):
     """Write sample k of a body run (what _record_hydraulics and the body channels record, same values).
 
     Args:
-        k: sample index. t: time (s). useful_power: total useful power (W; summed by numpy, as before).
+        k: sample index. t: time (s).
         glob, cyl, joint: the recorder blocks (n_glob, n), (9, n, 10), (2, n, 10); qpos_rec (n, nq).
         idx: :func:`_body_record_index`. y, S, avg, avg_g: hydraulic state, globals and step-averaged outputs.
         ten_length, ten_velocity, qpos, qfrc_actuator: MjData arrays. ref_lengths (nt, 10), ref_qpos (nt, nq):
@@ -149,6 +149,9 @@ def _record_body_sample(k, t, useful_power, glob, cyl, joint, qpos_rec, idx, y, 
     glob[g[2], k] = avg_g[src[2]]
     glob[g[3], k] = S[src[1]]
     glob[g[4], k] = avg_g[src[3]]
+    useful_power = 0.0  # W, all cylinders
+    for i in range(avg.shape[0]):
+        useful_power += avg[i, src[6]]
     glob[g[5], k] = useful_power
     glob[g[6], k] = avg_g[src[4]]
     glob[g[7], k] = balance[0]
@@ -300,7 +303,7 @@ def simulate_body(sc, progress=None):
             if step % every == 0:
                 # one compiled call writes the sample (same values as _record_hydraulics + the body channels)
                 avg = hs.avg
-                _record_body_sample(rec.k, sim.time, avg[:, M.O_PUSE].sum(), rec.glob_block, rec.cyl_block,
+                _record_body_sample(rec.k, sim.time, rec.glob_block, rec.cyl_block,
                                     rec.joint_block, rec.qpos, rec_idx, hs.y, hs.S, avg, hs.avg_g, ten_length,
                                     ten_velocity, ref_lengths, ref_qpos, sim._ref_index(sim.time), qpos,
                                     qfrc_actuator, sim.balance)

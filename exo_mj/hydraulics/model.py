@@ -94,15 +94,22 @@ def floor_rate(p, dpdt, p_floor):
     return dpdt
 
 
-@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
+@njit(cache=True, inline="always")
 def rhs(t, y, G, S, D, U, A, dydt, O, OG):
-    """dy/dt of the whole network.
+    """dy/dt of the whole network, with every output.
 
     Args:
         t: time (s). y: state (6 + 11 n,). G: global parameters (NG,). S: global inputs (NS,).
         D: drive parameters (n, ND). U: drive inputs (n, NU). A: rod mobility matrix (n, n) in 1/kg.
         dydt: output derivative (6 + 11 n,). O: drive outputs (n, NO). OG: global outputs (NOG,).
     """
+    return rhs_core(t, y, G, S, D, U, A, dydt, O, OG, True)
+
+
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
+def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
+    """:func:`rhs`; with ``outputs`` False only dydt and the rod force O[:, O_FROD] are written (the stage
+    evaluations of the integrators need nothing else)."""
     n = D.shape[0]
     beta = G[G_BETA]
     pt = G[G_PT]
@@ -261,12 +268,15 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
             load += u[U_LA] * math.sin(u[U_LW] * t + u[U_LPH])
         q_sup = q_pa + q_pb + q_pilot
         q_drives += q_sup
-        p_use = f_p * v
         o = O[i]
+        o[O_FROD] = f_p - f_fr - load + f_es  # net force entering the rod equation
+        dydt[b + Z] = v
+        if not outputs:
+            continue
+        p_use = f_p * v
         o[O_FNET] = f_p - f_fr  # what the cylinder applies to the body (N, + extends)
         o[O_FP] = f_p
         o[O_FFRIC] = f_fr
-        o[O_FROD] = f_p - f_fr - load + f_es  # net force entering the rod equation
         o[O_QA] = q_pa - q_at
         o[O_QB] = q_pb - q_bt
         o[O_QSUP] = q_sup
@@ -285,7 +295,6 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
         o[O_PLEAK] = (pa - pb) * q_leak
         o[O_PCOMP] = p_comp_pilot + pa * va / beta * dpa + pb * vb / beta * dpb
         o[O_PFRIC] = f_fr * v
-        dydt[b + Z] = v
 
     # (3.1) rod accelerations: z_i'' = a_bias,i + sum_j A_ij F_rod,j
     for i in range(n):
@@ -336,6 +345,8 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
     dydt[Y] = vy
     dydt[VY] = f_y / G[G_MUY]
     dydt[PUY] = dpuy
+    if not outputs:
+        return 0
     OG[OG_QPUMP] = q_pump
     OG[OG_QGEO] = q_geo
     OG[OG_GAMMA] = gamma
@@ -387,7 +398,7 @@ def _clamp_pressures(y, n, pcav, clamps):
                 clamps[2 + 4 * i + k] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
 def _accumulate(w, O, OG, avg, avg_g):
     """Add w * outputs to the running integrals."""
     n = O.shape[0]
@@ -620,7 +631,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
     """
     n = D.shape[0]
     ns = y.shape[0]
-    rhs(t, y, G, S, D, U, A, f0, O, OG)
+    rhs_core(t, y, G, S, D, U, A, f0, O, OG, False)
     frod0 = np.empty(n)  # 10 doubles once per Jacobian, not per sub-step
     for i in range(n):
         frod0[i] = O[i, O_FROD]
@@ -628,7 +639,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
         yp[k] = y[k]
     dlt = FD_REL * max(abs(y[PS]), scale[PS])
     yp[PS] = y[PS] + dlt
-    rhs(t, yp, G, S, D, U, A, fp, O, OG)
+    rhs_core(t, yp, G, S, D, U, A, fp, O, OG, False)
     yp[PS] = y[PS]
     for r in range(NPUMP):
         Jp[r, PS] = (fp[r] - f0[r]) / dlt
@@ -649,7 +660,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
             b = NPUMP + NDRV * i
             dl[i] = FD_REL * max(abs(y[b + c]), scale[b + c])
             yp[b + c] = y[b + c] + dl[i]
-        rhs(t, yp, G, S, D, U, A, fp, O, OG)
+        rhs_core(t, yp, G, S, D, U, A, fp, O, OG, False)
         if pc >= 0:
             yp[pc] = y[pc]
             for r in range(NPUMP):
@@ -703,7 +714,7 @@ def _invert(w, piv, inv):
 @njit(cache=True)
 def invert_w(gh, Jp, Jd, Wp, Wd, piv):
     """W = I - gh J_b, inverted block by block (gh = gamma h, s): the pump block into Wp (6, 6), every drive block
-    into Wd (n, 11, 11). piv: (11,) int64 scratch. Explicit inverses make each stage's solve a few small
+    into Wd (n, 11, 11), transposed (Wd[i, c, r] = (W_i^-1)[r, c]). piv: (11,) int64 scratch. Explicit inverses make each stage's solve a few small
     matrix-vector products."""
     n = Jd.shape[0]
     w = np.empty((NDRV, NDRV))
@@ -719,9 +730,14 @@ def invert_w(gh, Jp, Jd, Wp, Wd, piv):
                 w[r, c] = -gh * Jd[i, r, c]
             w[r, r] += 1.0
         _invert(w, piv, Wd[i])
+        for r in range(NDRV):  # stored transposed for _solve_w's column form
+            for c in range(r):
+                tmp = Wd[i, r, c]
+                Wd[i, r, c] = Wd[i, c, r]
+                Wd[i, c, r] = tmp
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
 def _solve_w(gh, Wp, Wd, Jc, x, tmp):
     """x <- W^-1 x for the block lower-triangular W (pump block first, then the drives with the p_s column).
     Wp, Wd: the inverted blocks from invert_w; tmp: (11,) scratch."""
@@ -738,13 +754,17 @@ def _solve_w(gh, Wp, Wd, Jc, x, tmp):
         b = NPUMP + NDRV * i
         for r in range(NDRV):
             x[b + r] += dps * Jc[i, r]
+        # column form on the transposed inverse (rows of Wd[i] are columns of W^-1): contiguous axpys
         for r in range(NDRV):
-            s = 0.0
-            for c in range(NDRV):
-                s += Wd[i, r, c] * x[b + c]
-            tmp[r] = s
+            tmp[r] = 0.0
+        for c in range(NDRV):
+            xc = x[b + c]
+            for r in range(NDRV):
+                tmp[r] += Wd[i, c, r] * xc
         for r in range(NDRV):
             x[b + r] = tmp[r]
+
+
 
 
 # ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3 as a W-method, L-stable, stiffly accurate.
@@ -772,48 +792,62 @@ def _transformed(alpha, gammas, b):
 ROSW_A, ROSW_C, ROSW_M, ROSW_NODES = _transformed(ROSW_ALPHA, ROSW_GAMMAS, ROSW_B)
 
 
-@njit(cache=True)
-def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps,
-                 Wp, Wd, Jc, tmp, gamma, ta, tc, tm, nodes):
-    """Advance y in place by nsub sub-steps of a Rosenbrock-W method in transformed form (Hairer-Wanner IV.7):
+@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
+def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd, Jc, tmp):
+    """Advance y in place by nsub sub-steps of ROS34PW2 in transformed form (Hairer-Wanner IV.7; the tableau
+    ROSW_* is compiled in as constants):
     W u_i = gamma h f(t + c_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,  y+ = y + sum_j m_j u_j,
     W^-1 = (I - gamma h J_b)^-1 from invert_w (Wp, Wd), Jc the drives' supply-pressure column, tmp (11,) scratch.
     Outputs with the trapezoidal rule on the sub-step end points.
 
-    work: (6, nstate) scratch (stages in rows 0..s-1, s <= 4). Returns (t_end, code).
+    work: (6, nstate) scratch (the four stages in rows 0..3). Returns (t_end, code).
     """
     n = D.shape[0]
     ns = y.shape[0]
-    st = tm.shape[0]
+    gamma = ROSW_GAMMA
+    u0 = work[0]
+    u1 = work[1]
+    u2 = work[2]
+    u3 = work[3]
     yt = work[4]
     f = work[5]
     gh = gamma * h
+    # the tableau as scalars, each stage as straight loops over the state (vectorised by the compiler)
+    a10, a20, a21 = ROSW_A[1, 0], ROSW_A[2, 0], ROSW_A[2, 1]
+    a30, a31, a32 = ROSW_A[3, 0], ROSW_A[3, 1], ROSW_A[3, 2]
+    c10, c20, c21 = gamma * ROSW_C[1, 0], gamma * ROSW_C[2, 0], gamma * ROSW_C[2, 1]
+    c30, c31, c32 = gamma * ROSW_C[3, 0], gamma * ROSW_C[3, 1], gamma * ROSW_C[3, 2]
+    m0, m1, m2, m3 = ROSW_M[0], ROSW_M[1], ROSW_M[2], ROSW_M[3]
+    t1, t2, t3 = ROSW_NODES[1] * h, ROSW_NODES[2] * h, ROSW_NODES[3] * h
     avg[:, :] = 0.0
     avg_g[:] = 0.0
     pcav = G[G_PCAV]
     rhs(t, y, G, S, D, U, A, f, O, OG)
     _accumulate(0.5 * h, O, OG, avg, avg_g)
     for s in range(nsub):
-        for i in range(st):
-            ui = work[i]
-            if i > 0:
-                for k in range(ns):
-                    acc = y[k]
-                    for j in range(i):
-                        acc += ta[i, j] * work[j, k]
-                    yt[k] = acc
-                rhs(t + nodes[i] * h, yt, G, S, D, U, A, f, O, OG)
-            for k in range(ns):
-                acc = gh * f[k]
-                for j in range(i):
-                    acc += gamma * tc[i, j] * work[j, k]
-                ui[k] = acc
-            _solve_w(gh, Wp, Wd, Jc, ui, tmp)
         for k in range(ns):
-            acc = y[k]
-            for j in range(st):
-                acc += tm[j] * work[j, k]
-            y[k] = acc
+            u0[k] = gh * f[k]
+        _solve_w(gh, Wp, Wd, Jc, u0, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a10 * u0[k]
+        rhs_core(t + t1, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u1[k] = gh * f[k] + c10 * u0[k]
+        _solve_w(gh, Wp, Wd, Jc, u1, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a20 * u0[k] + a21 * u1[k]
+        rhs_core(t + t2, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u2[k] = gh * f[k] + c20 * u0[k] + c21 * u1[k]
+        _solve_w(gh, Wp, Wd, Jc, u2, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a30 * u0[k] + a31 * u1[k] + a32 * u2[k]
+        rhs_core(t + t3, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u3[k] = gh * f[k] + c30 * u0[k] + c31 * u1[k] + c32 * u2[k]
+        _solve_w(gh, Wp, Wd, Jc, u3, tmp)
+        for k in range(ns):
+            y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
         t += h
         _clamp_pressures(y, n, pcav, clamps)
         if not _all_finite(y):

@@ -193,10 +193,11 @@ class HydraulicSystem:
         self._piv = np.zeros(M.NDRV, dtype=np.int64)
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
-        self.jacobian_refresh = 4.0e-3  # s: largest age of the block Jacobian (ROS34PW2)
+        self.jacobian_refresh = 8.0e-3  # s: largest age of the block Jacobian (ROS34PW2)
         self.jacobian_refreshes = 0
         self._jac_time = -np.inf
         self._rosw_h = None
+        self._rosw_request = None
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
 
@@ -340,14 +341,17 @@ class HydraulicSystem:
         The block Jacobian is refreshed when it is ``jacobian_refresh`` (s) old and whenever the sub-step changes
         (a W-method keeps its order with any W; the refresh keeps W close to the stiff modes).
         """
-        nsub = max(1, int(round(dt / h)))
-        hs = dt / nsub
-        if self._rosw_h != hs or self.t - self._jac_time >= self.jacobian_refresh * (1.0 - 1e-9):
+        if (dt, h) != self._rosw_request:
+            nsub = max(1, int(round(dt / h)))
+            self._rosw_request, self._rosw_split = (dt, h), (nsub, dt / nsub)
+            # the arrays advance_rosw works on, in its argument order (all allocated once, changed in place)
+            self._rosw_arrays = (self.G, self.S, self.D, self.U, self.A, self.work, self.O, self.OG, self.avg,
+                                 self.avg_g, self.ledger_d, self.ledger_g, self.clamps, self._winv_pump,
+                                 self._winv_drive, self.jac_supply, self._tmp)
+        nsub, hs = self._rosw_split
+        if self._rosw_h != hs or abs(self.t - self._jac_time) >= self.jacobian_refresh * (1.0 - 1e-9):
             self.refresh_jacobian(hs)
-        t_new, code = M.advance_rosw(self.t, self.y, hs, nsub, self.G, self.S, self.D, self.U, self.A, self.work,
-                                     self.O, self.OG, self.avg, self.avg_g, self.ledger_d, self.ledger_g,
-                                     self.clamps, self._winv_pump, self._winv_drive, self.jac_supply, self._tmp,
-                                     M.ROSW_GAMMA, M.ROSW_A, M.ROSW_C, M.ROSW_M, M.ROSW_NODES)
+        t_new, code = M.advance_rosw(self.t, self.y, hs, nsub, *self._rosw_arrays)
         if code != 0:
             self._raise_diverged(t_new)
         self.t = t_new
