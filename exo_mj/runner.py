@@ -132,8 +132,10 @@ def _body_record_index(rec, sim, root_z, root_x):
 
 @njit(cache=True)
 def _record_body_sample(k, t, glob, cyl, joint, qpos_rec, idx, y, S, avg, avg_g, ten_length,
-                        ten_velocity, ref_lengths, ref_qpos, kr, qpos, qfrc_actuator, balance):
-    """Write sample k of a body run (what _record_hydraulics and the body channels record, same values).
+                        ten_velocity, ref_lengths, ref_qpos, kr, qpos, qfrc_actuator, balance, bounds):
+    """Write sample k of a body run (what _record_hydraulics and the body channels record, same values) and
+    return whether the state is beyond the physical bounds of ``bounds`` (:class:`BoundsCheck`'s arrays, so the
+    common case costs no second call; BoundsCheck then names the culprit).
 
     Args:
         k: sample index. t: time (s).
@@ -177,6 +179,8 @@ def _record_body_sample(k, t, glob, cyl, joint, qpos_rec, idx, y, S, avg, avg_g,
         joint[1, k, j] = qfrc_actuator[idx[_R_JD, j]]
     for j in range(qpos.size):
         qpos_rec[k, j] = qpos[j]
+    p_idx, p_max, x_idx, x_max = bounds
+    return _bounds_violated(y, p_idx, p_max, x_idx, x_max)
 
 
 @njit(cache=True)
@@ -295,6 +299,7 @@ def simulate_body(sc, progress=None):
     ten_length, ten_velocity, qpos, qfrc_actuator = d.ten_length, d.ten_velocity, d.qpos, d.qfrc_actuator
     error = None
     check = BoundsCheck(hs)
+    bounds = (check.p_idx, check.p_max, check.x_idx, check.x_max)
     schedule = setpoint_schedule(sc)
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
@@ -303,12 +308,13 @@ def simulate_body(sc, progress=None):
             if step % every == 0:
                 # one compiled call writes the sample (same values as _record_hydraulics + the body channels)
                 avg = hs.avg
-                _record_body_sample(rec.k, sim.time, rec.glob_block, rec.cyl_block,
-                                    rec.joint_block, rec.qpos, rec_idx, hs.y, hs.S, avg, hs.avg_g, ten_length,
-                                    ten_velocity, ref_lengths, ref_qpos, sim._ref_index(sim.time), qpos,
-                                    qfrc_actuator, sim.balance)
+                beyond = _record_body_sample(rec.k, sim.time, rec.glob_block, rec.cyl_block, rec.joint_block,
+                                             rec.qpos, rec_idx, hs.y, hs.S, avg, hs.avg_g, ten_length, ten_velocity,
+                                             ref_lengths, ref_qpos, sim._ref_index(sim.time), qpos, qfrc_actuator,
+                                             sim.balance, bounds)
                 rec.k += 1
-                check(sim.time)
+                if beyond:
+                    check(sim.time)  # raises, naming the state
                 if progress:
                     progress.update(sim.time)
             if step == n_steps:
