@@ -126,6 +126,16 @@ def test_rosenbrock_default_agrees_with_fine_rk4():
             assert np.abs(rosw[key] - rk4[key]).max() < 1e-5, key  # rad
 
 
+def test_reduced_fidelity_runs_with_the_default_integrator():
+    """The reduced level's linearised start has a slowly growing 11 Hz arm mode (Re lambda ~ +2 1/s) that the
+    nonlinear loop holds; the start-up check compares with the exact growth exp(h Re lambda), as RK4's does, and
+    lets the run go."""
+    rec, hs, info, err = runner.simulate_body(_scenario("duration=0.2", 'sim.fidelity="reduced"'))
+    assert err is None
+    st = info["stability"]
+    assert st["integrator"] == "rosw" and st["stable_at_margin"] and st["max_real_part_per_s"] > 0
+
+
 def test_run_bundle_with_a_small_video(tmp_path):
     import imageio.v3 as iio
 

@@ -70,12 +70,23 @@ def rosw_spectral_radius(hs, h, J=None):
 
 def rosw_max_step(hs, h, margin, J=None):
     """(stable, h_ok): whether sub-steps h and margin * h (s) are both stable, and if not the largest stable step
-    on a halving ladder below h (for the error message)."""
+    on a halving ladder below h (for the error message).
+
+    Stable: the amplification matrix's spectral radius does not exceed the exact flow's growth exp(h max Re lambda)
+    (1 for a decaying network; a physically growing mode, such as a linearised arm mode the nonlinear loop holds, is
+    not the integrator's fault, as in RK4's check).
+    """
     J = hs.jacobian() if J is None else J
-    if rosw_spectral_radius(hs, margin * h, J) <= 1.0 + 1e-9 and rosw_spectral_radius(hs, h, J) <= 1.0 + 1e-9:
+    mask = hs.active_state_mask()
+    growth = max(0.0, float(np.linalg.eigvals(J[np.ix_(mask, mask)]).real.max()))
+
+    def ok(step):
+        return rosw_spectral_radius(hs, step, J) <= np.exp(growth * step) + 1e-9
+
+    if ok(margin * h) and ok(h):
         return True, margin * h
     h_ok = h
-    while h_ok > 1e-7 and rosw_spectral_radius(hs, h_ok, J) > 1.0 + 1e-9:
+    while h_ok > 1e-7 and not ok(h_ok):
         h_ok *= 0.5
     return False, h_ok
 
