@@ -286,7 +286,8 @@ def simulate_body(sc, progress=None):
     sim.settle(s["settle_time"])
     info = {"stability": stability,
             "hydraulic_natural_frequencies_Hz": (sim.natural_frequencies() / (2 * math.pi)).tolist(),
-            "total_weight_N": sim.total_weight(), "reference": ref.description}
+            "total_weight_N": sim.total_weight(), "reference": ref.description,
+            "mobility_method": sim.mobility_method}
     n_steps = int(round(T / dt))
     every = max(1, int(round(1.0 / (s["record_rate"] * dt))))
     rec = Recorder(n_steps // every + 1, with_body=True, nq=model.nq)
@@ -506,6 +507,8 @@ def summarize(sc, rec, hs, info, wall, status, error=None):
         "setup_wall_time_s": info.get("setup_wall_time_s"),
         "body_timestep_s": sc["sim"]["body_timestep"] if info.get("model") else None,
         "hydraulic_substep_s": sc["sim"]["hydraulic_substep"], "hydraulic_integrator": sc["sim"]["integrator"],
+        "jacobian_refresh_s": sc["sim"]["jacobian_refresh"] if sc["sim"]["integrator"] == "rosw" else None,
+        "mobility_method": info.get("mobility_method"),
         "hydraulic_states": info["hydraulic_states"], "fidelity": sc["sim"]["fidelity"],
         "coupling": sc["sim"]["coupling"] if info.get("model") else "prescribed loads (rods as ODE states)",
         "cylinders": cyl,
