@@ -44,6 +44,7 @@ def _write(tmp_path, text, name="bad.toml"):
     ('mode = "standup"\n[sim]\nintegrator = "rk4"\nhydraulic_substep = 1e-4\n',
      ["sim.hydraulic_substep", "stability region"]),
     ('mode = "standup"\n[motion]\narm_raise = 2.4\n', ["motion", "outside"]),  # reference outside stroke/range
+    ('mode = "standup"\n[sim]\nintegrator = "merson"\n', ["sim.integrator", "fixed-step", "allowed rosw, rk4"]),
     ('mode = "standup" [\n', ["not valid TOML"]),
 ])
 def test_scenario_errors_are_one_line(tmp_path, text, fragments):
