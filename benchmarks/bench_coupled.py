@@ -32,7 +32,7 @@ def mujoco_only(sc):
                           heel_support_m=sc["body"]["heel_support"])
     for act in spec.actuators:
         act.set_to_position(kp=2.0e5, kv=2.0e3)  # stiff position servo on the cylinder length (N/m, N s/m)
-    model = spec.compile()
+    model = body.compile_fused(spec)  # the same fused model as the coupled run
     dt = sc["sim"]["body_timestep"]
     model.opt.timestep = dt
     data = mujoco.MjData(model)
@@ -55,7 +55,7 @@ def breakdown(sc, n=2000):
     from exo_mj.coupling import CoupledSimulation
 
     model = body.load_model(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
-                            heel_support_m=sc["body"]["heel_support"])
+                            heel_support_m=sc["body"]["heel_support"], fuse_static=True)
     s, m = sc["sim"], sc["motion"]
     dt = s["body_timestep"]
     ref = motion.standup(model, dt, 3.0 + dt, period=m["period"], arm_raise=m["arm_raise"],

@@ -89,7 +89,7 @@ def _make_free_root(spec):
         key.qpos = np.concatenate([[x0 + x, 0.0, z0 + z], quat, q[3:]])
 
 
-def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0):
+def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0, fuse_static=False):
     """Compile the scene (default :data:`SCENE_PATH`) into an :class:`mujoco.MjModel`.
 
     Args:
@@ -97,10 +97,32 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
       payload_kg: total payload in the hands (kg), None -> the XML default (see models/README.md).
       free_root: use a 6-DOF free root instead of the planar root_x/root_z/root_pitch.
       heel_support_m: rigid heel extension behind each foot plate, m (see :func:`load_spec`).
+      fuse_static: for simulation: fuse every body without joints (the per-category mass bodies) into its
+        jointed parent, 12 bodies instead of 64, so each forward pass is ~1.5 us cheaper. The compiler derives the
+        contact regularisation from ``body_invweight0``, which fusing changes (the jointed bodies carry no mass of
+        their own in the MJCF); the unfused model's values are copied over, so the dynamics are the same to
+        round-off (tests/test_body_model.py). :func:`masses` needs the unfused model.
     """
+    kw = dict(payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m)
+    if fuse_static:
+        return compile_fused(load_spec(path, **kw))
     if payload_kg is None and not free_root and not heel_support_m:
         return mujoco.MjModel.from_xml_path(str(path or SCENE_PATH))
-    return load_spec(path, payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m).compile()
+    return load_spec(path, **kw).compile()
+
+
+def compile_fused(spec):
+    """Compile ``spec`` with its bodies without joints fused into their parents (see :func:`load_model`), with the
+    unfused model's ``body_invweight0`` (contact regularisation) copied over, so the dynamics stay the same."""
+    reference = spec.compile()
+    spec.compiler.fusestatic = True
+    try:
+        model = spec.compile()
+    finally:
+        spec.compiler.fusestatic = False
+    for b in range(model.nbody):
+        model.body_invweight0[b] = reference.body(model.body(b).name).invweight0
+    return model
 
 
 def keyframe_qpos(model, name):

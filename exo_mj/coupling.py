@@ -40,6 +40,9 @@ from exo_mj.hydraulics.network import HydraulicSystem
 FD_FORCE = 50.0  # N, finite-difference probe of the mobility (well inside the linear range of the contacts)
 MOBILITY_METHODS = ("auto", "hessian", "fd")
 _STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+# the MuJoCo calls of every body step, looked up once
+_mj_checkPos, _mj_checkVel, _mj_checkAcc = mujoco.mj_checkPos, mujoco.mj_checkVel, mujoco.mj_checkAcc
+_mj_forward, _mj_forwardSkip, _mj_implicit = mujoco.mj_forward, mujoco.mj_forwardSkip, mujoco.mj_implicit
 # the kernels test efc_state against this value
 assert int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC) == K.CNSTRSTATE_QUADRATIC
 
@@ -82,6 +85,7 @@ class CoupledSimulation:
         if pressure_setpoint is not None:
             self.hs.set_pressure_setpoint(pressure_setpoint)
         self.integrator = integrator
+        self._couple = coupling == "mobility"
         if jacobian_refresh is not None:
             self.hs.jacobian_refresh = jacobian_refresh
         # MuJoCo's tendon limits are the end stops in the coupled mode
@@ -285,10 +289,10 @@ class CoupledSimulation:
         k = 0 if settle else min(max(int(round(t / self.dt)), 0), self._ref_last)  # = self._ref_index(t)
         K.balance_force(self._ref_qpos, k, self.dt, self._lay, self._kbc, self._qpos, self._qvel, self._qfrc_applied,
                         self.balance)
-        mujoco.mj_checkPos(m, d)
-        mujoco.mj_checkVel(m, d)
-        mujoco.mj_forward(m, d)
-        couple = self.coupling == "mobility"
+        _mj_checkPos(m, d)
+        _mj_checkVel(m, d)
+        _mj_forward(m, d)
+        couple = self._couple
         qacc0 = self._qacc
         if couple and self._steps % self.mobility_interval == 0:
             qacc0 = self._refresh_mobility()
@@ -297,13 +301,13 @@ class CoupledSimulation:
                     self._ten_velocity, self._qvel, qacc0, self.l_min, self._ref_lengths, self._jac, self._jac_prev,
                     self.A, self.force, hs.y, hs.U, hs.A, hs.S)
         self._have_jac_prev = True
-        avg = hs.step(self.dt, self.h, self.integrator)
+        avg = hs.step_rosw(self.dt, self.h) if self.integrator == "rosw" else hs.step(self.dt, self.h, self.integrator)
         self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
         # the positions and velocities are those of mj_forward above: recompute only actuation and
         # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)
-        mujoco.mj_forwardSkip(m, d, _STAGE_VEL, 0)
-        mujoco.mj_checkAcc(m, d)
-        mujoco.mj_implicit(m, d)
+        _mj_forwardSkip(m, d, _STAGE_VEL, 0)
+        _mj_checkAcc(m, d)
+        _mj_implicit(m, d)
         bad = K.first_nonfinite(self._qpos, self._qvel)
         if bad >= 0:
             raise SimulationDiverged(t, f"body.qpos[{bad}]", float(d.qpos[bad]), reason="non-finite body state")

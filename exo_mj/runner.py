@@ -256,7 +256,7 @@ def simulate_body(sc, progress=None):
         raise InputError(sc["_source"], "body.model", f"model file not found: {model_path}")
     payload = sc["body"]["payload"]
     model = body.load_model(model_path, payload_kg=None if payload < 0 else payload,
-                            heel_support_m=sc["body"]["heel_support"])
+                            heel_support_m=sc["body"]["heel_support"], fuse_static=True)
     s = sc["sim"]
     dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
     if s["integrator"] == "merson":

@@ -311,3 +311,25 @@ def test_cylinder_render_geoms_span_the_sites(model):
     base = data.site_xpos[model.site(f"{C.CYLINDERS[0]}_base").id]
     axis = barrel.mat.reshape(3, 3)[:, 2]
     np.testing.assert_allclose(barrel.pos - axis * barrel.size[2], base, atol=1e-5)
+
+
+def test_fused_simulation_model_has_the_same_dynamics():
+    """load_model(fuse_static=True), the simulation's model (12 instead of 64 bodies), gives the same forward
+    dynamics as the MJCF with its per-category mass bodies: accelerations, constraint forces and contact
+    regularisation at a squat pressed 3 mm into the floor (contacts active) agree to round-off."""
+    kw = dict(payload_kg=30.0, heel_support_m=0.35)
+    plain, fused = body.load_model(**kw), body.load_model(fuse_static=True, **kw)
+    assert fused.nbody == 12 < plain.nbody
+    assert fused.nq == plain.nq and fused.nv == plain.nv and fused.ntendon == plain.ntendon
+    assert sum(fused.body_mass) == pytest.approx(sum(plain.body_mass), rel=1e-14)
+    out = []
+    for m in (plain, fused):
+        d = mujoco.MjData(m)
+        d.qpos[:] = body.keyframe_qpos(m, "squat")
+        d.qpos[m.jnt_qposadr[m.joint("root_z").id]] -= 0.003
+        d.ctrl[:] = 800.0
+        mujoco.mj_forward(m, d)
+        out.append((d.nefc, d.qacc.copy(), d.efc_R.copy(), d.efc_force.copy(), d.ten_length.copy()))
+    assert out[0][0] == out[1][0] > 0
+    for a, b in zip(out[0][1:], out[1][1:]):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
