@@ -66,8 +66,8 @@ SCHEMA = {
         "integrator": _k("str", "rosw", doc="hydraulic integrator: rosw = Rosenbrock-W ROS34PW2 with a block "
                          "Jacobian (default), rk4 = classical RK4, merson = adaptive RK-Merson (the paper's)",
                          choices=("rosw", "rk4", "merson")),
-        "jacobian_refresh": _k("float", 8e-3, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian "
-                               "(16 ms changes the stand-up and walk by < 1e-5 of range)"),
+        "jacobian_refresh": _k("float", 1.6e-2, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian "
+                               "(8 or 16 ms: the stand-up and walk agree within 1e-5 of range)"),
         "merson_rtol": _k("float", 1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance"),
         "fidelity": _k("str", "full", doc="hydraulic model level", choices=("full", "reduced")),
         "coupling": _k("str", "mobility", doc="body coupling: rods as local states with MuJoCo's constrained "

@@ -193,7 +193,7 @@ class HydraulicSystem:
         self._piv = np.zeros(M.NDRV, dtype=np.int64)
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
-        self.jacobian_refresh = 8.0e-3  # s: largest age of the block Jacobian (ROS34PW2)
+        self.jacobian_refresh = 1.6e-2  # s: largest age of the block Jacobian (ROS34PW2)
         self.jacobian_refreshes = 0
         self._jac_time = -np.inf
         self._rosw_h = None
