@@ -52,18 +52,9 @@ def mujoco_only(sc):
 def breakdown(sc, n=2000):
     """Where one body step's time goes: each part timed alone, n times, at the same state 0.5 s into the stand-up
     (state restored between parts); 'glue' is the whole step minus the parts. Microseconds per body step."""
-    from exo_mj.coupling import CoupledSimulation
-
-    model = body.load_model(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
-                            heel_support_m=sc["body"]["heel_support"], fuse_static=True)
-    s, m = sc["sim"], sc["motion"]
+    model, _, sim = runner.build_body_simulation(sc)  # exactly as `exo-mj run` builds it
+    s = sc["sim"]
     dt = s["body_timestep"]
-    ref = motion.standup(model, dt, 3.0 + dt, period=m["period"], arm_raise=m["arm_raise"],
-                         elbow_flex=m["elbow_flex"], balance=m["balance_ankle"])
-    sim = CoupledSimulation(model, runner._params(sc), ref, dt, s["hydraulic_substep"],
-                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
-                            mobility_interval=s["mobility_interval"], integrator=s["integrator"],
-                            jacobian_refresh=s["jacobian_refresh"])
     sim.prepare()
     sim.settle(s["settle_time"])
     for _ in range(1000):

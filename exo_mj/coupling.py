@@ -85,6 +85,10 @@ class CoupledSimulation:
         if pressure_setpoint is not None:
             self.hs.set_pressure_setpoint(pressure_setpoint)
         self.integrator = integrator
+        advance = {"rosw": self.hs.step_rosw, "rk4": self.hs.step_rk4}
+        if integrator not in advance:
+            raise ValueError(f"integrator must be one of {tuple(advance)}, got {integrator!r}")
+        self._advance_hydraulics = advance[integrator]  # (dt, h) -> average outputs, bound once
         self._couple = coupling == "mobility"
         if jacobian_refresh is not None:
             self.hs.jacobian_refresh = jacobian_refresh
@@ -286,7 +290,7 @@ class CoupledSimulation:
         """Advance body and hydraulics by one body step (during settling the reference is held at t = 0)."""
         m, d, hs = self.model, self.data, self.hs
         t = self.time
-        k = 0 if settle else min(max(int(round(t / self.dt)), 0), self._ref_last)  # = self._ref_index(t)
+        k = 0 if settle else self._ref_index(t)
         K.balance_force(self._ref_qpos, k, self.dt, self._lay, self._kbc, self._qpos, self._qvel, self._qfrc_applied,
                         self.balance)
         _mj_checkPos(m, d)
@@ -301,7 +305,7 @@ class CoupledSimulation:
                     self._ten_velocity, self._qvel, qacc0, self.l_min, self._ref_lengths, self._jac, self._jac_prev,
                     self.A, self.force, hs.y, hs.U, hs.A, hs.S)
         self._have_jac_prev = True
-        avg = hs.step_rosw(self.dt, self.h) if self.integrator == "rosw" else hs.step(self.dt, self.h, self.integrator)
+        avg = self._advance_hydraulics(self.dt, self.h)
         self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
         # the positions and velocities are those of mj_forward above: recompute only actuation and
         # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)

@@ -244,25 +244,23 @@ def _params(sc):
 # =============================================================================================================
 # body-driven runs
 # =============================================================================================================
-def simulate_body(sc, progress=None):
-    """Run a body-driven scenario. Returns (recorder, sim, info, error-or-None)."""
+def build_body_simulation(sc):
+    """The validated model, reference and :class:`~exo_mj.coupling.CoupledSimulation` of a body-driven scenario,
+    before the start posture is solved. Returns (model, reference, sim)."""
     from exo_mj import body, motion
     from exo_mj.coupling import CoupledSimulation
-    from exo_mj.hydraulics.stability import check_substep
 
-    t_setup = time.perf_counter()
     model_path = scn.resolve_path(sc["body"]["model"])
     if not model_path.is_file():
         raise InputError(sc["_source"], "body.model", f"model file not found: {model_path}")
-    payload = sc["body"]["payload"]
-    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload,
-                            heel_support_m=sc["body"]["heel_support"], fuse_static=True)
     s = sc["sim"]
-    dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
     if s["integrator"] == "merson":
         raise InputError(sc["_source"], "sim.integrator", "body-driven runs use a fixed-step method: allowed rosw, rk4 "
                          "(merson is for the prescribed-load paper modes)")
-
+    payload = sc["body"]["payload"]
+    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload,
+                            heel_support_m=sc["body"]["heel_support"], fuse_static=True)
+    dt, T = s["body_timestep"], sc[""]["duration"]
     m = sc["motion"]
     if sc[""]["mode"] == "standup":
         ref = motion.standup(model, dt, T + dt, period=m["period"], arm_raise=m["arm_raise"],
@@ -270,13 +268,23 @@ def simulate_body(sc, progress=None):
     else:
         ref = motion.walk(model, dt, T + dt, stride_time=m["stride_time"], arm_swing=m["arm_swing"])
     _check_reference_in_range(model, ref, sc["_source"])
-    params = _params(sc)
-    sim = CoupledSimulation(model, params, ref, dt, h, fidelity=s["fidelity"], coupling=s["coupling"],
-                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
-                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"],
-                            mobility_interval=s["mobility_interval"],
-                            integrator=s["integrator"],
+    sim = CoupledSimulation(model, _params(sc), ref, dt, s["hydraulic_substep"], fidelity=s["fidelity"],
+                            coupling=s["coupling"], balance_k=sc["balance"]["stiffness"],
+                            balance_c=sc["balance"]["damping"], pressure_setpoint=sc["hydraulics"]["pressure_setpoint"],
+                            mobility_interval=s["mobility_interval"], integrator=s["integrator"],
                             jacobian_refresh=s["jacobian_refresh"])
+    return model, ref, sim
+
+
+def simulate_body(sc, progress=None):
+    """Run a body-driven scenario. Returns (recorder, sim, info, error-or-None)."""
+    from exo_mj.hydraulics.stability import check_substep
+
+    t_setup = time.perf_counter()
+    model, ref, sim = build_body_simulation(sc)
+    model_path = scn.resolve_path(sc["body"]["model"])
+    s = sc["sim"]
+    dt, h, T = s["body_timestep"], s["hydraulic_substep"], sc[""]["duration"]
     try:
         sim.prepare()
     except EquilibriumError as exc:

@@ -186,6 +186,17 @@ def _normalised_error(a, b):
     return (np.abs(a - b).max(axis=0) / rng).max()
 
 
+def _held_at_table3(fraction):
+    """Ten drives with 40 kg rods held by the equilibrium start at ``fraction`` of their strokes against Table 3's
+    loads. Returns (hs, strokes (10,), z0 (10,))."""
+    hs = HydraulicSystem()
+    hs.set_prescribed_masses([40.0] * 10)
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    z0 = fraction * strokes
+    hold_reference(hs, solve_equilibrium(hs, z0, TABLE3_LOADS))
+    return hs, strokes, z0
+
+
 def test_fast_integrator_agrees_with_radau_and_merson():
     ref_sys = _transient_system()
     y0 = ref_sys.y.copy()
@@ -217,10 +228,7 @@ def test_block_jacobian_equals_the_blocks_of_the_full_jacobian():
     """The 13-probe block Jacobian of ROS34PW2 (pump block, drive blocks, the drives' supply-pressure column) equals
     those entries of the 116-column central-difference Jacobian; the difference left is the forward difference's
     truncation (probe 1e-6 of each state's scale; measured 1.2e-3 relative at worst, median 4e-10)."""
-    hs = HydraulicSystem()
-    hs.set_prescribed_masses([40.0] * 10)
-    strokes = np.array([c.stroke for c in hs.cylinders])
-    hold_reference(hs, solve_equilibrium(hs, 0.3 * strokes, TABLE3_LOADS))
+    hs, _, _ = _held_at_table3(0.3)
     hs.set_reference(hs.U[:, M.U_C0], c1=0.05)  # moving, so the spools are off null
     for _ in range(20):
         hs.step_rosw(1e-3, 250e-6)
@@ -262,12 +270,7 @@ def test_rosw_amplification_is_the_tableau_stability_function():
 def test_energy_ledger_closes_on_paper_standup_loads():
     """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close within 0.5 % (the
     production integrator, ROS34PW2 at 250 us)."""
-    hs = HydraulicSystem()
-    hs.set_prescribed_masses([40.0] * 10)
-    strokes = np.array([c.stroke for c in hs.cylinders])
-    z0 = 0.2 * strokes
-    i_d = solve_equilibrium(hs, z0, TABLE3_LOADS)
-    hold_reference(hs, i_d)
+    hs, strokes, z0 = _held_at_table3(0.2)
     amp = 0.3 * strokes
     hs.set_reference(hs.U[:, M.U_C0] + amp, amp=amp, omega=2 * math.pi / 3.0, phase=-math.pi / 2, t0=0.0)
     hs.reset_ledger()
@@ -315,12 +318,7 @@ def test_reduced_fidelity_against_full():
 
 def test_static_equilibrium_start_holds_without_a_jolt():
     """Chamber pressures, spool null and pump state solved for given rods and loads: nothing moves afterwards."""
-    hs = HydraulicSystem()
-    hs.set_prescribed_masses([40.0] * 10)
-    strokes = np.array([c.stroke for c in hs.cylinders])
-    z0 = 0.3 * strokes
-    i_d = solve_equilibrium(hs, z0, TABLE3_LOADS)
-    hold_reference(hs, i_d)
+    hs, _, z0 = _held_at_table3(0.3)
     dydt, O, _ = hs.evaluate()
     np.testing.assert_allclose(O[:, M.O_FP], TABLE3_LOADS, rtol=1e-6)  # p_a A_a - p_b A_b = P_eo
     for _ in range(100):

@@ -565,54 +565,6 @@ def advance_merson(t, y, t_end, h, hmax, rtol, atol, G, S, D, U, A, work, O, OG,
 FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
 
 
-@njit(cache=True)
-def _lu_factor(a, piv):
-    """In-place LU with partial pivoting of a small square matrix a (m, m); piv (m,) int64."""
-    m = a.shape[0]
-    for c in range(m):
-        p = c
-        big = abs(a[c, c])
-        for r in range(c + 1, m):
-            if abs(a[r, c]) > big:
-                big = abs(a[r, c])
-                p = r
-        piv[c] = p
-        if p != c:
-            for k in range(m):
-                tmp = a[c, k]
-                a[c, k] = a[p, k]
-                a[p, k] = tmp
-        inv = 1.0 / a[c, c]
-        for r in range(c + 1, m):
-            a[r, c] *= inv
-            f = a[r, c]
-            if f != 0.0:
-                for k in range(c + 1, m):
-                    a[r, k] -= f * a[c, k]
-
-
-@njit(cache=True)
-def _lu_solve(a, piv, x, off):
-    """Solve (LU from _lu_factor) for the segment x[off:off+m] in place."""
-    m = a.shape[0]
-    for c in range(m):
-        p = piv[c]
-        if p != c:
-            tmp = x[off + c]
-            x[off + c] = x[off + p]
-            x[off + p] = tmp
-    for r in range(1, m):
-        s = x[off + r]
-        for k in range(r):
-            s -= a[r, k] * x[off + k]
-        x[off + r] = s
-    for r in range(m - 1, -1, -1):
-        s = x[off + r]
-        for k in range(r + 1, m):
-            s -= a[r, k] * x[off + k]
-        x[off + r] = s / a[r, r]
-
-
 # Pump states probed together with a drive state that no pump row sees (the pump rows read the drives only
 # through the supply flow, which depends on spool, pilot and chamber pressures): (drive state, pump state) pairs.
 _JAC_PAIRS = np.array([(I_, XR), (PHI, VR), (OMG, Y), (VS, VY), (V, PUY)], dtype=np.int64)
@@ -674,9 +626,8 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
 
 
 @njit(cache=True)
-def _invert(w, piv, inv):
-    """inv <- w^-1 for a small square matrix by Gauss-Jordan elimination with partial pivoting (w is destroyed;
-    piv (m,) int64 scratch)."""
+def _invert(w, inv):
+    """inv <- w^-1 for a small square matrix by Gauss-Jordan elimination with partial pivoting (w is destroyed)."""
     m = w.shape[0]
     for r in range(m):
         for c in range(m):
@@ -689,7 +640,6 @@ def _invert(w, piv, inv):
             if abs(w[r, c]) > big:
                 big = abs(w[r, c])
                 p = r
-        piv[c] = p
         if p != c:
             for k in range(m):
                 tmp = w[c, k]
@@ -712,10 +662,10 @@ def _invert(w, piv, inv):
 
 
 @njit(cache=True)
-def invert_w(gh, Jp, Jd, Wp, Wd, piv):
+def invert_w(gh, Jp, Jd, Wp, Wd):
     """W = I - gh J_b, inverted block by block (gh = gamma h, s): the pump block into Wp (6, 6), every drive block
-    into Wd (n, 11, 11), transposed (Wd[i, c, r] = (W_i^-1)[r, c]). piv: (11,) int64 scratch. Explicit inverses make each stage's solve a few small
-    matrix-vector products."""
+    into Wd (n, 11, 11), transposed (Wd[i, c, r] = (W_i^-1)[r, c]). Explicit inverses make each stage's solve a few
+    small matrix-vector products."""
     n = Jd.shape[0]
     w = np.empty((NDRV, NDRV))
     wp = np.empty((NPUMP, NPUMP))
@@ -723,13 +673,13 @@ def invert_w(gh, Jp, Jd, Wp, Wd, piv):
         for c in range(NPUMP):
             wp[r, c] = -gh * Jp[r, c]
         wp[r, r] += 1.0
-    _invert(wp, piv[:NPUMP], Wp)
+    _invert(wp, Wp)
     for i in range(n):
         for r in range(NDRV):
             for c in range(NDRV):
                 w[r, c] = -gh * Jd[i, r, c]
             w[r, r] += 1.0
-        _invert(w, piv, Wd[i])
+        _invert(w, Wd[i])
         for r in range(NDRV):  # stored transposed for _solve_w's column form
             for c in range(r):
                 tmp = Wd[i, r, c]

@@ -190,7 +190,6 @@ class HydraulicSystem:
         self.jac_supply = np.zeros((n, M.NDRV))
         self._winv_pump = np.zeros((M.NPUMP, M.NPUMP))
         self._winv_drive = np.zeros((n, M.NDRV, M.NDRV))
-        self._piv = np.zeros(M.NDRV, dtype=np.int64)
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
         self.jacobian_refresh = 1.6e-2  # s: largest age of the block Jacobian (ROS34PW2)
@@ -200,6 +199,7 @@ class HydraulicSystem:
         self._rosw_request = None
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
+        self._fd_scale = self.default_atol() * 1e7  # natural magnitude of each state, for the Jacobian probes
 
     # ------------------------------------------------------------------ layout
     @property
@@ -359,12 +359,10 @@ class HydraulicSystem:
 
     def refresh_jacobian(self, h):
         """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
-        if not hasattr(self, "_fd_scale"):
-            self._fd_scale = self.default_atol() * 1e7
         f0, yp, fp = self._jac_scratch
         M.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
                          self.O, self.OG, self.jac_pump, self.jac_drive, self.jac_supply)
-        M.invert_w(M.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive, self._piv)
+        M.invert_w(M.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive)
         self._rosw_h = h
         self._jac_time = self.t
         self.jacobian_refreshes += 1

@@ -68,27 +68,27 @@ def rosw_spectral_radius(hs, h, J=None):
     return float(np.abs(np.linalg.eigvals(R)).max())
 
 
-def rosw_max_step(hs, h, margin, J=None):
-    """(stable, h_ok): whether sub-steps h and margin * h (s) are both stable, and if not the largest stable step
-    on a halving ladder below h (for the error message).
+def rosw_max_step(hs, h, margin, J, growth):
+    """(stable, h_ok, rho): whether sub-steps h and margin * h (s) are both stable at the Jacobian J, the largest
+    stable step (margin * h if stable, else on a halving ladder below h, for the error message) and the spectral
+    radius at h.
 
-    Stable: the amplification matrix's spectral radius does not exceed the exact flow's growth exp(h max Re lambda)
-    (1 for a decaying network; a physically growing mode, such as a linearised arm mode the nonlinear loop holds, is
-    not the integrator's fault, as in RK4's check).
+    Stable: the amplification matrix's spectral radius does not exceed the exact flow's growth exp(h growth), with
+    growth = max(0, max Re lambda) (1 for a decaying network; a physically growing mode, such as a linearised arm
+    mode the nonlinear loop holds, is not the integrator's fault, as in RK4's check). Leaves hs's W factored for h.
     """
-    J = hs.jacobian() if J is None else J
-    mask = hs.active_state_mask()
-    growth = max(0.0, float(np.linalg.eigvals(J[np.ix_(mask, mask)]).real.max()))
-
     def ok(step):
-        return rosw_spectral_radius(hs, step, J) <= np.exp(growth * step) + 1e-9
+        rho = rosw_spectral_radius(hs, step, J)
+        return rho <= np.exp(growth * step) + 1e-9, rho
 
-    if ok(margin * h) and ok(h):
-        return True, margin * h
-    h_ok = h
-    while h_ok > 1e-7 and not ok(h_ok):
+    stable_margin, _ = ok(margin * h)
+    stable, rho = ok(h)
+    if stable_margin and stable:
+        return True, margin * h, rho
+    h_ok = h if stable else 0.5 * h
+    while h_ok > 1e-7 and not ok(h_ok)[0]:
         h_ok *= 0.5
-    return False, h_ok
+    return False, h_ok, rho
 
 
 def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep", integrator="rk4"):
@@ -111,10 +111,10 @@ def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_subst
         name = "RK4"
         detail = f"fastest mode {fast.real:.3g} {abs(fast.imag):+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
     else:
-        stable, h_max = rosw_max_step(hs, h, margin, J)
+        stable, h_max, rho = rosw_max_step(hs, h, margin, J, max(0.0, float(ev.real.max())))
         name = "ROS34PW2"
         detail = "couplings outside the block Jacobian, "
-        info["rosw_spectral_radius"] = rosw_spectral_radius(hs, h, J)  # leaves W factored for h
+        info["rosw_spectral_radius"] = rho
         info["stable_at_margin"] = stable
     info["max_stable_step_s"] = float(h_max)  # rosw: margin * h when stable (a lower bound)
     if h * margin > h_max * (1 + 1e-12):
