@@ -6,15 +6,19 @@ Usage::
     .venv/bin/python models/build_exo.py --check    # exit 1 if models/exo.xml differs from the generated text
     .venv/bin/python models/build_exo.py --report   # print mount geometry, lengths and moment arms
 
-Every number that goes into the XML is defined here, next to its source (see also models/README.md):
+Every number that goes into the XML is defined here, next to its source, or in ``models/anthropometry.py`` (the
+wearer) and ``models/exo_xml_text.py`` (the fixed settings, default classes and materials); see models/README.md.
 
-* Wearer: D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed. (2009), Table 4.1 (segment mass
-  fractions, COM fractions from the proximal end) and Fig. 4.1 (segment lengths as fractions of the height H).
+* Wearer (``anthropometry.py``): D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed. (2009),
+  Table 4.1 (segment mass fractions, COM fractions from the proximal end) and Fig. 4.1 (segment lengths / height H).
 * Exoskeleton links: Table 1 of Borovin, Kostyuk, Seet (2004) ("paper"); hydraulics: its Table 2.
 * Cylinder sizes: ``exo_mj.constants.CYLINDER_GEOMETRY``; lever arms: Table 3 (torque / force).
 
 The mount points are solved here (``solve_mount``) so that the moment arm at the ``squat`` keyframe equals Table 3,
 and the keyframes' root heights are solved with MuJoCo so that the feet rest on the floor.
+
+``build_xml`` writes the pelvis and trunk, each leg and arm (with its cylinder ends), the tendons, motors and
+sensors, and the keyframes, each in its own function; sizes that only draw are in LIMB_LINKS and JOINT_HARDWARE.
 """
 
 import argparse
@@ -27,58 +31,21 @@ from scipy.optimize import brentq
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))  # anthropometry.py and exo_xml_text.py, also when this file is imported
+from anthropometry import WEARER_HEIGHT, WEARER_MASS, WINTER_MASS_COM, Anthropometry  # noqa: E402
 from exo_mj import constants as C  # noqa: E402
+from exo_xml_text import (  # noqa: E402
+    HEADER_COMMENT, ROUND, SETTINGS_DEFAULTS_ASSETS, MjcfLines, capsule, num, nums,
+)
 
 EXO_XML = HERE / "exo.xml"
 DEG = math.pi / 180.0
 
 # ---------------------------------------------------------------------------------------------------------------
-# Wearer (Winter 2009, Table 4.1 and Fig. 4.1)
-# ---------------------------------------------------------------------------------------------------------------
-WEARER_MASS = 75.0  # kg, default wearer
-WEARER_HEIGHT = 1.75  # m
-# segment: (mass fraction of body mass, COM distance from proximal end as fraction of segment length)
-WINTER_MASS_COM = {
-    "hand": (0.006, 0.506),  # wrist axis -> knuckle II middle finger
-    "forearm": (0.016, 0.430),  # elbow axis -> ulnar styloid
-    "upper_arm": (0.028, 0.436),  # glenohumeral axis -> elbow axis
-    "foot": (0.0145, 0.50),  # lateral malleolus -> head metatarsal II
-    "shank": (0.0465, 0.433),  # "leg": femoral condyles -> medial malleolus
-    "thigh": (0.100, 0.433),  # greater trochanter -> femoral condyles
-    "head_neck": (0.081, 1.000),  # C7-T1 and 1st rib -> ear canal
-    "trunk": (0.497, 0.50),  # greater trochanter -> glenohumeral joint
-}
-# Fig. 4.1 heights and lengths as fractions of H
-FIG41 = {
-    "shoulder_height": 0.818,
-    "hip_height": 0.530,
-    "knee_height": 0.285,
-    "ankle_height": 0.039,
-    "chin_height": 0.870,
-    "upper_arm": 0.186,
-    "forearm": 0.146,
-    "hand": 0.108,
-    "foot_length": 0.152,
-    "foot_width": 0.055,
-    "shoulder_width": 0.259,
-    "hip_width": 0.191,
-}
-# Assumptions not in Winter (documented in models/README.md):
-ANKLE_FROM_HEEL = 0.25  # ankle axis 1/4 of the foot length in front of the heel; MT-II head at 3/4 -> COM at 1/2
-HIP_JOINT_SPACING = 0.5  # hip joint centres are 0.5 x Winter's hip width (greater trochanters) apart
-HEAD_COM_HEIGHT = 0.935  # fraction of H: ear canal ~ midway between chin (0.870) and vertex (1.0)
-
-# ---------------------------------------------------------------------------------------------------------------
 # Exoskeleton links (paper Table 1; rotary actuators NOT used, wrist actuator left out) and hydraulics (Table 2)
 # ---------------------------------------------------------------------------------------------------------------
-EXO_LINK_MASS = {
-    "upper_arm": 4.29,
-    "forearm": 2.16,
-    "hand": 3.00,
-    "thigh": 4.67,
-    "shank": 4.39,  # "calf"
-    "foot": 2.50,
-}
+# kg per side; Table 1 calls the shank "calf"
+EXO_LINK_MASS = {"upper_arm": 4.29, "forearm": 2.16, "hand": 3.00, "thigh": 4.67, "shank": 4.39, "foot": 2.50}
 BACK_BRACKET_MASS = 5.61  # "supporting bracket at back"
 BACK_COMPONENTS_MASS = 20.00  # "components at back"
 CYLINDER_MASS = {"knee": 2.02, "hip": 2.06, "ankle": 1.71, "shoulder": 1.91, "elbow": 2.132}
@@ -152,45 +119,37 @@ MOUNTS = {
 }
 CYL_PLANE_OFFSET = {"hip": 0.13, "knee": 0.13, "ankle": 0.11, "shoulder": 0.10, "elbow": 0.09}  # m, lateral
 
-ROUND = 5  # decimals of lengths written to the XML (10 um)
-
-
-def _f(x):
-    """Format a float for the XML (trailing zeros stripped)."""
-    s = f"{x:.{ROUND}f}".rstrip("0").rstrip(".")
-    return "0" if s in ("-0", "") else s
-
-
-def _v(*xs):
-    return " ".join(_f(x) for x in xs)
+# ---------------------------------------------------------------------------------------------------------------
+# Drawing sizes (m). Not from a source: chosen to look like the device. They set the shapes (and so, through
+# MuJoCo, the inertias), never a mass or a COM.
+# ---------------------------------------------------------------------------------------------------------------
+# Limb links: a Winter capsule (wearer, ``radius``) beside a Table-1 lateral bar (exo: half-sizes in x and y, the
+# z half-size is half the link; ``bar_offset`` from the mid-plane). ``joint``: the proximal joint.
+LIMB_LINKS = {
+    "thigh": dict(joint="hip", radius=0.07, wearer_class="wearer", bar_half_xy=(0.02, 0.01), bar_offset=0.09,
+                  table1="link hip-knee {} kg, lateral bar"),
+    "shank": dict(joint="knee", radius=0.05, wearer_class="wearer", bar_half_xy=(0.02, 0.01), bar_offset=0.09,
+                  table1='link knee-ankle ("calf") {} kg'),
+    "upper_arm": dict(joint="shoulder", radius=0.045, wearer_class="wearer", bar_half_xy=(0.018, 0.01),
+                      bar_offset=0.065, table1="link shoulder-elbow {} kg"),
+    "forearm": dict(joint="elbow", radius=0.035, wearer_class="skin", bar_half_xy=(0.015, 0.008), bar_offset=0.055,
+                    table1="link elbow-wrist {} kg"),
+}
+# Joint hardware in the child link (massless): a disc along the axis from ``disc_y[0]`` to ``disc_y[1]`` off the
+# mid-plane, and a lever from the axis to the cylinder's child-side mount (the hip's lever is on the pelvis).
+JOINT_HARDWARE = {
+    "hip": dict(disc_y=(0.07, 0.14), disc_radius=0.035),
+    "knee": dict(disc_y=(0.06, 0.14), disc_radius=0.035, lever="knee_lever", lever_radius=0.012),
+    "ankle": dict(disc_y=(0.055, 0.12), disc_radius=0.03, lever="heel_spur", lever_radius=0.012),
+    "shoulder": dict(disc_y=(0.04, 0.11), disc_radius=0.035, lever="shoulder_lever", lever_radius=0.01),
+    "elbow": dict(disc_y=(0.03, 0.10), disc_radius=0.03, lever="olecranon_lever", lever_radius=0.01),
+}
+SOLE_PLATE_THICKNESS = 0.012  # m; the Table-1 foot mass is drawn as this plate under the shoe
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # Geometry
 # ---------------------------------------------------------------------------------------------------------------
-class Anthropometry:
-    """Segment lengths (m), masses (kg) and COM offsets (m) for a wearer of mass ``mass`` and height ``height``."""
-
-    def __init__(self, mass=WEARER_MASS, height=WEARER_HEIGHT):
-        H = height
-        self.H = H
-        self.mass = {k: v[0] * mass for k, v in WINTER_MASS_COM.items()}
-        self.com_frac = {k: v[1] for k, v in WINTER_MASS_COM.items()}
-        self.thigh = (FIG41["hip_height"] - FIG41["knee_height"]) * H
-        self.shank = (FIG41["knee_height"] - FIG41["ankle_height"]) * H
-        self.ankle_height = FIG41["ankle_height"] * H
-        self.trunk = (FIG41["shoulder_height"] - FIG41["hip_height"]) * H  # hip -> shoulder joint
-        self.upper_arm = FIG41["upper_arm"] * H
-        self.forearm = FIG41["forearm"] * H
-        self.hand = FIG41["hand"] * H
-        self.foot_length = FIG41["foot_length"] * H
-        self.foot_width = FIG41["foot_width"] * H
-        self.hip_y = 0.5 * HIP_JOINT_SPACING * FIG41["hip_width"] * H
-        self.shoulder_y = 0.5 * FIG41["shoulder_width"] * H
-        self.head_com = (HEAD_COM_HEIGHT - FIG41["hip_height"]) * H  # above the hip joints
-        self.hip_height = FIG41["hip_height"] * H
-
-
 def _moment_arm(a, b, psi):
     """|dL/dpsi| of L = sqrt(a^2 + b^2 - 2ab cos psi) (m)."""
     return a * b * math.sin(psi) / math.sqrt(a * a + b * b - 2 * a * b * math.cos(psi))
@@ -245,9 +204,9 @@ def planar_length(joint_type, q):
 # ---------------------------------------------------------------------------------------------------------------
 # XML writer
 # ---------------------------------------------------------------------------------------------------------------
-def _cap(name, p0, p1, radius, cls, extra=""):
-    return (f'<geom name="{name}" class="{cls}" type="capsule" size="{_f(radius)}" '
-            f'fromto="{_v(*p0, *p1)}"{extra}/>')
+def _side_sign(side):
+    """+1 for the left side (+y), -1 for the right."""
+    return 1 if side == "left" else -1
 
 
 def _segment_capsule(name, length, com_frac, radius, mass, y=0.0, cls="wearer"):
@@ -255,360 +214,294 @@ def _segment_capsule(name, length, com_frac, radius, mass, y=0.0, cls="wearer"):
     zc = -com_frac * length
     half = min(com_frac, 1.0 - com_frac) * length - radius
     half = max(half, 0.25 * length)
-    return _cap(name, (0, y, zc + half), (0, y, zc - half), radius, cls, f' mass="{_f(mass)}"')
+    return capsule(name, (0, y, zc + half), (0, y, zc - half), radius, cls, f' mass="{num(mass)}"')
 
 
 def build_xml(payload_kg=DEFAULT_PAYLOAD, keyframe_root=None):
-    """The MJCF text of models/exo.xml.
+    """The MJCF text of models/exo.xml; ``payload_kg``: total payload in the two hands (kg).
 
-    ``keyframe_root``: {key: (root_x, root_z, root_pitch)} from :func:`solve_keyframes` (None: placeholders).
+    ``keyframe_root``: {key: (root_x, root_z, root_pitch)} (m, m, rad) from :func:`solve_keyframes`; None: placeholders.
     """
-    A = Anthropometry()
+    wearer = Anthropometry()
     mounts = {j: solve_mount(j) for j in MOUNTS}
-    L = []
-    w = L.append
+    xml = MjcfLines()
+    xml.add_text(HEADER_COMMENT.format(mass=num(WEARER_MASS), height=num(WEARER_HEIGHT)))
+    xml.open('<mujoco model="exo">')
+    xml.add_text(SETTINGS_DEFAULTS_ASSETS)
+    xml.blank()
+    _write_worldbody(xml, wearer, mounts, payload_kg)
+    xml.blank()
+    _write_cylinders(xml)
+    xml.blank()
+    _write_keyframes(xml, keyframe_root)
+    xml.close("mujoco")
+    return xml.text()
 
-    w('<!--')
-    w('  exo_mj exoskeleton + wearer (sagittal plane), GENERATED by models/build_exo.py: edit that file, not this one.')
-    w('  Sources: wearer = Winter, Biomechanics and Motor Control of Human Movement, 4th ed., Table 4.1 / Fig. 4.1')
-    w(f'  (mass {_f(WEARER_MASS)} kg, height {_f(WEARER_HEIGHT)} m); '
-      'exo links = Borovin, Kostyuk, Seet (2004) Table 1;')
-    w('  hydraulics = Table 2; cylinder sizes = exo_mj/constants.py; lever arms = Table 3. Units SI, angles rad.')
-    w('  World: x forward, y left, z up. Joint signs: hip/shoulder/elbow flexion +, knee flexion +, ankle')
-    w('  dorsiflexion +. Mass bookkeeping: bodies named *_exo, *_hyd, *_wearer, *_payload (see models/README.md).')
-    w('-->')
-    w('<mujoco model="exo">')
-    w('  <compiler angle="radian" autolimits="true"/>')
-    w('  <option timestep="0.0005" integrator="implicitfast"/>')
-    w('  <visual>')
-    w('    <global offwidth="1280" offheight="720"/>')
-    w('  </visual>')
-    w('')
-    w('  <default>')
-    w('    <default class="exo">')
-    w('      <joint type="hinge" axis="0 1 0" damping="2" armature="0.02"/>')
-    w('      <geom contype="0" conaffinity="0" group="1"/>')
-    w('      <site group="5" size="0.01"/>')
-    w('      <default class="visual">')
-    w('        <geom group="2" mass="0" density="0" material="metal"/>')
-    w('      </default>')
-    w('      <default class="collision">')
-    w('        <!-- only collision geoms touch the floor (floor contype=1): no self-collision -->')
-    w('        <geom group="3" mass="0" density="0" conaffinity="1" condim="3" friction="1 0.005 0.0001"'
-      ' rgba="0.9 0.2 0.2 0.4"/>')
-    w('      </default>')
-    w('      <default class="wearer">')
-    w('        <geom group="1" material="fabric"/>')
-    w('        <default class="skin">')
-    w('          <geom material="skin"/>')
-    w('        </default>')
-    w('      </default>')
-    w('      <default class="exo_link">')
-    w('        <geom group="1" type="box" material="metal"/>')
-    w('      </default>')
-    w('      <default class="hyd_part">')
-    w('        <geom group="1" material="hydraulic"/>')
-    w('      </default>')
-    w('      <default class="cyl_mount">')
-    w('        <site group="4" type="sphere" size="0.012" rgba="0.95 0.75 0.1 1"/>')
-    w('      </default>')
-    w('      <default class="cyl">')
-    w('        <!-- drawn as the cylinder: width = barrel radius -->')
-    w('        <tendon limited="true" width="0.018" rgba="0.8 0.18 0.1 1"/>')
-    w('      </default>')
-    w('      <default class="hydraulic">')
-    w('        <!-- ctrl = cylinder force in N, positive extends; gear 1 on the tendon -->')
-    w('        <motor gear="1" ctrllimited="true"/>')
-    w('      </default>')
-    w('    </default>')
-    w('  </default>')
-    w('')
-    w('  <asset>')
-    w('    <material name="skin" rgba="0.87 0.67 0.53 1"/>')
-    w('    <material name="fabric" rgba="0.33 0.38 0.3 1"/>')
-    w('    <material name="metal" rgba="0.72 0.74 0.78 1" specular="0.9" shininess="0.8" reflectance="0.1"/>')
-    w('    <material name="hydraulic" rgba="0.8 0.18 0.1 1" specular="0.6" shininess="0.6"/>')
-    w('    <material name="valve" rgba="0.12 0.12 0.12 1" specular="0.5"/>')
-    w('    <material name="power_pack" rgba="0.85 0.45 0.1 1" specular="0.4"/>')
-    w('    <material name="payload" rgba="0.55 0.38 0.2 1"/>')
-    w('  </asset>')
-    w('')
 
-    # ----- worldbody
-    ind = "  "
+def _write_worldbody(xml, wearer, mounts, payload_kg):
+    """The body tree: the pelvis (planar root) carrying the trunk, both legs and both arms."""
+    xml.open('<worldbody>')
+    xml.open(f'<body name="pelvis" childclass="exo" pos="0 0 {num(wearer.hip_height)}">')
+    _write_pelvis_and_trunk(xml, wearer)
+    for side in C.SIDES:
+        _write_leg(xml, wearer, mounts, side)
+    for side in C.SIDES:
+        _write_arm(xml, wearer, mounts, side, payload_kg)
+    xml.close()
+    xml.close("worldbody")
 
-    def line(depth, text):
-        w(ind * depth + text)
 
-    line(1, '<worldbody>')
-    line(2, f'<body name="pelvis" childclass="exo" pos="0 0 {_f(A.hip_height)}">')
-    line(3, '<!-- planar root; body.load_model(free_root=True) swaps these for a free joint -->')
-    line(3, '<joint name="root_x" type="slide" axis="1 0 0" damping="0" armature="0"/>')
-    line(3, '<joint name="root_z" type="slide" axis="0 0 1" damping="0" armature="0"/>')
-    line(3, '<joint name="root_pitch" type="hinge" axis="0 1 0" damping="0" armature="0"/>')
-    line(3, '<site name="pelvis_origin" pos="0 0 0"/>')
-    line(3, _cap("pelvis_bar", (0, -A.hip_y - 0.09, 0), (0, A.hip_y + 0.09, 0), 0.025, "visual"))
+def _write_pelvis_and_trunk(xml, wearer):
+    """Root joints, Winter's trunk and head, the Table-1 back frame and the Table-2 power pack (m, kg).
+
+    All in the pelvis frame, which sits on the hip joint axis; the trunk is rigid with the pelvis.
+    """
+    xml.add('<!-- planar root; body.load_model(free_root=True) swaps these for a free joint -->')
+    xml.add('<joint name="root_x" type="slide" axis="1 0 0" damping="0" armature="0"/>')
+    xml.add('<joint name="root_z" type="slide" axis="0 0 1" damping="0" armature="0"/>')
+    xml.add('<joint name="root_pitch" type="hinge" axis="0 1 0" damping="0" armature="0"/>')
+    xml.add('<site name="pelvis_origin" pos="0 0 0"/>')
+    xml.add(capsule("pelvis_bar", (0, -wearer.hip_y - 0.09, 0), (0, wearer.hip_y + 0.09, 0), 0.025, "visual"))
     # trunk (Winter "trunk": greater trochanter -> glenohumeral, COM at 0.50) as an ellipsoid centred on its COM
-    tz = A.com_frac["trunk"] * A.trunk
-    line(3, '<body name="trunk_wearer">')
-    line(4, f'<!-- Winter trunk {WINTER_MASS_COM["trunk"][0]} x {_f(WEARER_MASS)} kg, COM 0.50 of hip->shoulder -->')
-    trunk_size = _v(0.11, A.shoulder_y - 0.06, 0.5 * A.trunk + 0.03)
-    line(4, f'<geom name="trunk" class="wearer" type="ellipsoid" size="{trunk_size}" '
-            f'pos="0 0 {_f(tz)}" mass="{_f(A.mass["trunk"])}"/>')
-    line(3, '</body>')
-    line(3, _cap("trunk_collision", (0, 0, 0.05), (0, 0, A.trunk - 0.05), 0.12, "collision"))
-    line(3, f'<geom name="head_collision" class="collision" type="sphere" size="0.105" pos="0.01 0 {_f(A.head_com)}"/>')
-    line(3, '<body name="head_wearer">')
-    line(4, '<!-- Winter head and neck, COM at the ear canal (~0.935 H) -->')
-    line(4, f'<geom name="head" class="skin" type="sphere" size="0.105" pos="0.01 0 {_f(A.head_com)}" '
-            f'mass="{_f(A.mass["head_neck"])}"/>')
-    line(4, _cap("neck", (0, 0, A.trunk - 0.02), (0, 0, A.head_com - 0.08), 0.045, "visual", ' material="skin"'))
-    line(3, '</body>')
-    line(3, '<body name="back_frame_exo">')
-    line(4, '<!-- Table 1: supporting bracket at back 5.61 kg, components at back 20 kg -->')
-    line(4, f'<geom name="back_bracket" class="exo_link" size="0.015 {_f(A.shoulder_y - 0.03)} {_f(0.5 * A.trunk)}" '
-            f'pos="-0.14 0 {_f(0.5 * A.trunk)}" mass="{_f(BACK_BRACKET_MASS)}"/>')
-    line(4, f'<geom name="back_components" class="exo_link" size="0.05 0.15 0.12" pos="-0.2 0 {_f(0.62 * A.trunk)}" '
-            f'mass="{_f(BACK_COMPONENTS_MASS)}" material="valve"/>')
-    line(4, _cap("hip_frame", (-0.14, -A.hip_y - 0.13, 0.0), (-0.14, A.hip_y + 0.13, 0.0), 0.02, "visual"))
-    line(3, '</body>')
-    line(3, '<body name="power_pack_hyd">')
-    line(4, '<!-- Table 2: pump 8 kg inside the tank 10 kg, low on the back frame -->')
-    line(4, f'<geom name="tank" class="hyd_part" type="box" size="0.07 0.13 0.10" pos="-0.23 0 {_f(0.22 * A.trunk)}" '
-            f'mass="{_f(TANK_MASS)}" material="power_pack"/>')
-    line(4, f'<geom name="pump" class="hyd_part" type="cylinder" size="0.05 0.06" pos="-0.23 0 {_f(0.22 * A.trunk)}" '
-            f'mass="{_f(PUMP_MASS)}" material="valve"/>')
-    line(3, '</body>')
+    trunk_com_z = wearer.com_frac["trunk"] * wearer.trunk
+    xml.open('<body name="trunk_wearer">')
+    xml.add(f'<!-- Winter trunk {WINTER_MASS_COM["trunk"][0]} x {num(WEARER_MASS)} kg, COM 0.50 of hip->shoulder -->')
+    trunk_size = nums(0.11, wearer.shoulder_y - 0.06, 0.5 * wearer.trunk + 0.03)
+    xml.add(f'<geom name="trunk" class="wearer" type="ellipsoid" size="{trunk_size}" '
+            f'pos="0 0 {num(trunk_com_z)}" mass="{num(wearer.mass["trunk"])}"/>')
+    xml.close()
+    xml.add(capsule("trunk_collision", (0, 0, 0.05), (0, 0, wearer.trunk - 0.05), 0.12, "collision"))
+    head_pos = f'0.01 0 {num(wearer.head_com)}'
+    xml.add(f'<geom name="head_collision" class="collision" type="sphere" size="0.105" pos="{head_pos}"/>')
+    xml.open('<body name="head_wearer">')
+    xml.add('<!-- Winter head and neck, COM at the ear canal (~0.935 H) -->')
+    xml.add(f'<geom name="head" class="skin" type="sphere" size="0.105" pos="{head_pos}" '
+            f'mass="{num(wearer.mass["head_neck"])}"/>')
+    xml.add(capsule("neck", (0, 0, wearer.trunk - 0.02), (0, 0, wearer.head_com - 0.08), 0.045, "visual",
+                    ' material="skin"'))
+    xml.close()
+    xml.open('<body name="back_frame_exo">')
+    xml.add('<!-- Table 1: supporting bracket at back 5.61 kg, components at back 20 kg -->')
+    xml.add(f'<geom name="back_bracket" class="exo_link" '
+            f'size="0.015 {num(wearer.shoulder_y - 0.03)} {num(0.5 * wearer.trunk)}" '
+            f'pos="-0.14 0 {num(0.5 * wearer.trunk)}" mass="{num(BACK_BRACKET_MASS)}"/>')
+    xml.add(f'<geom name="back_components" class="exo_link" size="0.05 0.15 0.12" '
+            f'pos="-0.2 0 {num(0.62 * wearer.trunk)}" mass="{num(BACK_COMPONENTS_MASS)}" material="valve"/>')
+    xml.add(capsule("hip_frame", (-0.14, -wearer.hip_y - 0.13, 0.0), (-0.14, wearer.hip_y + 0.13, 0.0), 0.02,
+                    "visual"))
+    xml.close()
+    xml.open('<body name="power_pack_hyd">')
+    xml.add('<!-- Table 2: pump 8 kg inside the tank 10 kg, low on the back frame -->')
+    pack_pos = f'-0.23 0 {num(0.22 * wearer.trunk)}'
+    xml.add(f'<geom name="tank" class="hyd_part" type="box" size="0.07 0.13 0.10" pos="{pack_pos}" '
+            f'mass="{num(TANK_MASS)}" material="power_pack"/>')
+    xml.add(f'<geom name="pump" class="hyd_part" type="cylinder" size="0.05 0.06" pos="{pack_pos}" '
+            f'mass="{num(PUMP_MASS)}" material="valve"/>')
+    xml.close()
 
-    def cylinder_parts(depth, side, jt, end, link_joint_pos=(0.0, 0.0)):
-        """Sites and lumped hydraulic masses at one end of a cylinder, in the current link's frame."""
-        sgn = 1 if side == "left" else -1
-        parent_xz, child_xz, _ = mounts[jt]
-        link = "parent" if end == "parent" else "child"
-        xz = parent_xz if link == "parent" else child_xz
-        x = link_joint_pos[0] + xz[0]
-        z = link_joint_pos[1] + xz[1]
-        base_here = MOUNTS[jt]["base_on"] == link
-        role = "base" if base_here else "rod"
-        y = sgn * CYL_PLANE_OFFSET[jt] + link_joint_pos_y[0]
-        name = f"{side}_{jt}_cyl"
-        line(depth, f'<site name="{name}_{role}" class="cyl_mount" pos="{_v(x, y, z)}"/>')
-        half = 0.5 * CYLINDER_MASS[jt]
-        if base_here:
-            line(depth, f'<body name="{name}_barrel_hyd" pos="{_v(x, y, z)}">')
-            line(depth + 1, f'<!-- Table 2: half the {jt} cylinder ({_f(half)} kg) + servo valve and manifold, lumped '
-                 'at the barrel mount -->')
-            line(depth + 1, f'<geom name="{name}_barrel_end" class="hyd_part" type="sphere" size="0.025" '
-                 f'mass="{_f(half)}"/>')
-            line(depth + 1, f'<geom name="{side}_{jt}_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" '
-                 f'pos="0 {_f(sgn * 0.05)} 0" mass="{_f(VALVE_MANIFOLD_MASS)}" material="valve"/>')
-            line(depth, '</body>')
-        else:
-            line(depth, f'<body name="{name}_rod_hyd" pos="{_v(x, y, z)}">')
-            line(depth + 1, f'<!-- Table 2: half the {jt} cylinder ({_f(half)} kg), lumped at the rod eye -->')
-            line(depth + 1, f'<geom name="{name}_rod_end" class="hyd_part" type="sphere" size="0.018" '
-                 f'mass="{_f(half)}" material="metal"/>')
-            line(depth, '</body>')
-        return x, y, z
 
-    # lateral (y) position of the current joint in the frame of the link being written; set before each
-    # cylinder_parts call (the pelvis holds the hip and shoulder joints off its centre line)
-    link_joint_pos_y = [0.0]
+def _write_cylinder_end(xml, mounts, side, joint_type, end, joint_xz=(0.0, 0.0), joint_y=0.0):
+    """The mount site and the lumped Table-2 mass at one end (``"parent"`` or ``"child"`` link) of a cylinder.
 
-    for side in C.SIDES:
-        sgn = 1 if side == "left" else -1
-        hy = sgn * A.hip_y
-        # hip cylinder end on the pelvis
-        link_joint_pos_y[0] = hy
-        line(3, f'<!-- {side} leg -->')
-        cylinder_parts(3, side, "hip", "parent")
-        hip_lever_tip = (mounts["hip"][0][0], hy + sgn * CYL_PLANE_OFFSET["hip"], mounts["hip"][0][1])
-        line(3, _cap(f"{side}_hip_lever", (0, hy + sgn * 0.08, 0), hip_lever_tip, 0.012, "visual"))
-        lo, hi = JOINT_RANGE_DEG["hip"]
-        line(3, f'<body name="{side}_thigh" pos="{_v(0, hy, 0)}">')
-        line(4, f'<joint name="{side}_hip" axis="0 {JOINT_AXIS["hip"]} 0" range="{_v(lo * DEG, hi * DEG)}"/>')
-        line(4, '<body name="' + side + '_thigh_wearer">')
-        line(5, _segment_capsule(f"{side}_thigh", A.thigh, A.com_frac["thigh"], 0.07, A.mass["thigh"]))
-        line(4, '</body>')
-        line(4, f'<body name="{side}_thigh_exo">')
-        line(5, f'<!-- Table 1: link hip-knee {EXO_LINK_MASS["thigh"]} kg, lateral bar -->')
-        line(5, f'<geom name="{side}_thigh_bar" class="exo_link" size="0.02 0.01 {_f(0.5 * A.thigh)}" '
-                f'pos="{_v(0, sgn * 0.09, -0.5 * A.thigh)}" mass="{_f(EXO_LINK_MASS["thigh"])}"/>')
-        line(4, '</body>')
-        line(4, _cap(f"{side}_thigh_collision", (0, 0, -0.1), (0, 0, -A.thigh), 0.06, "collision"))
-        line(4, _cap(f"{side}_hip_disc", (0, sgn * 0.07, 0), (0, sgn * 0.14, 0), 0.035, "visual"))
-        link_joint_pos_y[0] = 0.0
-        cylinder_parts(4, side, "hip", "child")
-        cylinder_parts(4, side, "knee", "parent", (0.0, -A.thigh))
-        lo, hi = JOINT_RANGE_DEG["knee"]
-        line(4, f'<body name="{side}_shank" pos="{_v(0, 0, -A.thigh)}">')
-        line(5, f'<joint name="{side}_knee" axis="0 {JOINT_AXIS["knee"]} 0" range="{_v(lo * DEG, hi * DEG)}"/>')
-        line(5, f'<body name="{side}_shank_wearer">')
-        line(6, _segment_capsule(f"{side}_shank", A.shank, A.com_frac["shank"], 0.05, A.mass["shank"]))
-        line(5, '</body>')
-        line(5, f'<body name="{side}_shank_exo">')
-        line(6, f'<!-- Table 1: link knee-ankle ("calf") {EXO_LINK_MASS["shank"]} kg -->')
-        line(6, f'<geom name="{side}_shank_bar" class="exo_link" size="0.02 0.01 {_f(0.5 * A.shank)}" '
-                f'pos="{_v(0, sgn * 0.09, -0.5 * A.shank)}" mass="{_f(EXO_LINK_MASS["shank"])}"/>')
-        line(5, '</body>')
-        line(5, _cap(f"{side}_shank_collision", (0, 0, 0), (0, 0, -A.shank + 0.08), 0.05, "collision"))
-        line(5, _cap(f"{side}_knee_disc", (0, sgn * 0.06, 0), (0, sgn * 0.14, 0), 0.035, "visual"))
-        line(5, _cap(f"{side}_knee_lever", (0, sgn * 0.13, 0), (mounts["knee"][1][0], sgn * 0.13,
-                                                               mounts["knee"][1][1]), 0.012, "visual"))
-        cylinder_parts(5, side, "knee", "child")
-        cylinder_parts(5, side, "ankle", "parent", (0.0, -A.shank))
-        lo, hi = JOINT_RANGE_DEG["ankle"]
-        line(5, f'<body name="{side}_foot" pos="{_v(0, 0, -A.shank)}">')
-        line(6, f'<joint name="{side}_ankle" axis="0 {JOINT_AXIS["ankle"]} 0" range="{_v(lo * DEG, hi * DEG)}"/>')
-        heel_x = -ANKLE_FROM_HEEL * A.foot_length
-        fx = heel_x + 0.5 * A.foot_length  # foot box centre = Winter COM (see ANKLE_FROM_HEEL)
-        line(6, f'<body name="{side}_foot_wearer">')
-        foot_size = _v(0.5 * A.foot_length, 0.5 * A.foot_width, 0.5 * A.ankle_height)
-        line(7, f'<geom name="{side}_foot" class="wearer" type="box" size="{foot_size}" '
-                f'pos="{_v(fx, 0, -0.5 * A.ankle_height)}" mass="{_f(A.mass["foot"])}" material="fabric"/>')
-        line(6, '</body>')
-        plate = 0.012  # m, sole plate thickness
-        sole_z = -A.ankle_height - plate
-        line(6, f'<body name="{side}_foot_exo">')
-        line(7, f'<!-- Table 1: foot {EXO_LINK_MASS["foot"]} kg, as the sole plate (12 mm) -->')
-        plate_size = _v(0.5 * A.foot_length + 0.01, 0.5 * A.foot_width + 0.01, 0.5 * plate)
-        line(7, f'<geom name="{side}_sole_plate" class="exo_link" size="{plate_size}" '
-                f'pos="{_v(fx, 0, -A.ankle_height - 0.5 * plate)}" mass="{_f(EXO_LINK_MASS["foot"])}"/>')
-        line(6, '</body>')
-        line(6, f'<geom name="{side}_foot_collision" class="collision" type="box" size="{plate_size}" '
-                f'pos="{_v(fx, 0, -A.ankle_height - 0.5 * plate)}"/>')
-        line(6, f'<site name="{side}_foot_sole" pos="{_v(fx, 0, sole_z)}"/>')
-        line(6, _cap(f"{side}_ankle_disc", (0, sgn * 0.055, 0), (0, sgn * 0.12, 0), 0.03, "visual"))
-        line(6, _cap(f"{side}_heel_spur", (0, sgn * 0.11, 0), (mounts["ankle"][1][0], sgn * 0.11,
-                                                              mounts["ankle"][1][1]), 0.012, "visual"))
-        cylinder_parts(6, side, "ankle", "child")
-        line(5, '</body>')
-        line(4, '</body>')
-        line(3, '</body>')
+    In the frame of the link being written, where the cylinder's joint sits at (x, z) = ``joint_xz``, y = ``joint_y``
+    (m): the pelvis holds the hips and shoulders off its centre line, a link its distal joint at (0, -length). The
+    barrel end also carries the servo valve and manifold.
+    """
+    sgn = _side_sign(side)
+    parent_xz, child_xz, _ = mounts[joint_type]
+    mount_xz = parent_xz if end == "parent" else child_xz
+    x = joint_xz[0] + mount_xz[0]
+    z = joint_xz[1] + mount_xz[1]
+    y = sgn * CYL_PLANE_OFFSET[joint_type] + joint_y
+    pos = nums(x, y, z)
+    name = f"{side}_{joint_type}_cyl"
+    half = 0.5 * CYLINDER_MASS[joint_type]
+    if MOUNTS[joint_type]["base_on"] == end:
+        xml.add(f'<site name="{name}_base" class="cyl_mount" pos="{pos}"/>')
+        xml.open(f'<body name="{name}_barrel_hyd" pos="{pos}">')
+        xml.add(f'<!-- Table 2: half the {joint_type} cylinder ({num(half)} kg) + servo valve and manifold, lumped '
+                'at the barrel mount -->')
+        xml.add(f'<geom name="{name}_barrel_end" class="hyd_part" type="sphere" size="0.025" mass="{num(half)}"/>')
+        xml.add(f'<geom name="{side}_{joint_type}_valve" class="hyd_part" type="box" size="0.04 0.023 0.04" '
+                f'pos="0 {num(sgn * 0.05)} 0" mass="{num(VALVE_MANIFOLD_MASS)}" material="valve"/>')
+    else:
+        xml.add(f'<site name="{name}_rod" class="cyl_mount" pos="{pos}"/>')
+        xml.open(f'<body name="{name}_rod_hyd" pos="{pos}">')
+        xml.add(f'<!-- Table 2: half the {joint_type} cylinder ({num(half)} kg), lumped at the rod eye -->')
+        xml.add(f'<geom name="{name}_rod_end" class="hyd_part" type="sphere" size="0.018" mass="{num(half)}" '
+                'material="metal"/>')
+    xml.close()
 
-    for side in C.SIDES:
-        sgn = 1 if side == "left" else -1
-        sy = sgn * A.shoulder_y
-        link_joint_pos_y[0] = sy
-        line(3, f'<!-- {side} arm -->')
-        # shoulder barrel on the back frame (pelvis body), relative to the shoulder joint at (0, sy, trunk)
-        cylinder_parts(3, side, "shoulder", "parent", (0.0, A.trunk))
-        lo, hi = JOINT_RANGE_DEG["shoulder"]
-        line(3, f'<body name="{side}_upper_arm" pos="{_v(0, sy, A.trunk)}">')
-        line(4, f'<joint name="{side}_shoulder" axis="0 {JOINT_AXIS["shoulder"]} 0" '
-                f'range="{_v(lo * DEG, hi * DEG)}"/>')
-        line(4, f'<body name="{side}_upper_arm_wearer">')
-        line(5, _segment_capsule(f"{side}_upper_arm", A.upper_arm, A.com_frac["upper_arm"], 0.045,
-                                 A.mass["upper_arm"]))
-        line(4, '</body>')
-        line(4, f'<body name="{side}_upper_arm_exo">')
-        line(5, f'<!-- Table 1: link shoulder-elbow {EXO_LINK_MASS["upper_arm"]} kg -->')
-        line(5, f'<geom name="{side}_upper_arm_bar" class="exo_link" size="0.018 0.01 {_f(0.5 * A.upper_arm)}" '
-                f'pos="{_v(0, sgn * 0.065, -0.5 * A.upper_arm)}" mass="{_f(EXO_LINK_MASS["upper_arm"])}"/>')
-        line(4, '</body>')
-        line(4, _cap(f"{side}_shoulder_disc", (0, sgn * 0.04, 0), (0, sgn * 0.11, 0), 0.035, "visual"))
-        line(4, _cap(f"{side}_shoulder_lever", (0, sgn * 0.10, 0), (mounts["shoulder"][1][0], sgn * 0.10,
-                                                                   mounts["shoulder"][1][1]), 0.01, "visual"))
-        link_joint_pos_y[0] = 0.0
-        cylinder_parts(4, side, "shoulder", "child")
-        cylinder_parts(4, side, "elbow", "parent", (0.0, -A.upper_arm))
-        lo, hi = JOINT_RANGE_DEG["elbow"]
-        line(4, f'<body name="{side}_forearm" pos="{_v(0, 0, -A.upper_arm)}">')
-        line(5, f'<joint name="{side}_elbow" axis="0 {JOINT_AXIS["elbow"]} 0" range="{_v(lo * DEG, hi * DEG)}"/>')
-        line(5, f'<body name="{side}_forearm_wearer">')
-        line(6, _segment_capsule(f"{side}_forearm", A.forearm, A.com_frac["forearm"], 0.035, A.mass["forearm"],
-                                 cls="skin"))
-        line(5, '</body>')
-        line(5, f'<body name="{side}_forearm_exo">')
-        line(6, f'<!-- Table 1: link elbow-wrist {EXO_LINK_MASS["forearm"]} kg -->')
-        line(6, f'<geom name="{side}_forearm_bar" class="exo_link" size="0.015 0.008 {_f(0.5 * A.forearm)}" '
-                f'pos="{_v(0, sgn * 0.055, -0.5 * A.forearm)}" mass="{_f(EXO_LINK_MASS["forearm"])}"/>')
-        line(5, '</body>')
-        line(5, _cap(f"{side}_elbow_disc", (0, sgn * 0.03, 0), (0, sgn * 0.10, 0), 0.03, "visual"))
-        line(5, _cap(f"{side}_olecranon_lever", (0, sgn * 0.09, 0), (mounts["elbow"][1][0], sgn * 0.09,
-                                                                    mounts["elbow"][1][1]), 0.01, "visual"))
-        cylinder_parts(5, side, "elbow", "child")
-        line(5, f'<body name="{side}_hand" pos="{_v(0, 0, -A.forearm)}">')
-        line(6, '<!-- no wrist DOF: the hand is rigid on the forearm (the 3 kg wrist actuator is left out) -->')
-        line(6, f'<body name="{side}_hand_wearer">')
-        hz = -A.com_frac["hand"] * A.hand
-        line(7, f'<geom name="{side}_hand" class="skin" type="box" size="{_v(0.025, 0.04, 0.5 * A.hand)}" '
-                f'pos="{_v(0, 0, hz)}" mass="{_f(A.mass["hand"])}"/>')
-        line(6, '</body>')
-        line(6, f'<body name="{side}_hand_exo">')
-        line(7, f'<!-- Table 1: hand {EXO_LINK_MASS["hand"]} kg, gauntlet -->')
-        line(7, f'<geom name="{side}_gauntlet" class="exo_link" size="0.035 0.012 {_f(0.35 * A.hand)}" '
-                f'pos="{_v(0, sgn * 0.052, hz)}" mass="{_f(EXO_LINK_MASS["hand"])}"/>')
-        line(6, '</body>')
-        line(6, f'<geom name="{side}_hand_collision" class="collision" type="box" '
-                f'size="{_v(0.03, 0.05, 0.5 * A.hand)}" '
-                f'pos="{_v(0, 0, hz)}"/>')
-        line(6, f'<body name="{side}_hand_payload" pos="{_v(0, 0, -A.hand)}">')
-        line(7, '<!-- half the payload (carried in both hands); body.load_model(payload_kg=...) overrides -->')
-        line(7, f'<geom name="{side}_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" '
-                f'mass="{_f(0.5 * payload_kg)}" material="payload"/>')
-        line(6, '</body>')
-        line(5, '</body>')
-        line(4, '</body>')
-        line(3, '</body>')
 
-    line(2, '</body>')
-    line(1, '</worldbody>')
-    w('')
+def _open_limb_link(xml, wearer, side, link, pos):
+    """Open a limb link's body at ``pos`` (m, parent frame) with its joint, Winter capsule and Table-1 bar."""
+    look = LIMB_LINKS[link]
+    length = getattr(wearer, link)
+    exo_mass = EXO_LINK_MASS[link]
+    _open_jointed_body(xml, side, link, look["joint"], pos)
+    xml.open(f'<body name="{side}_{link}_wearer">')
+    xml.add(_segment_capsule(f"{side}_{link}", length, wearer.com_frac[link], look["radius"], wearer.mass[link],
+                             cls=look["wearer_class"]))
+    xml.close()
+    xml.open(f'<body name="{side}_{link}_exo">')
+    xml.add(f'<!-- Table 1: {look["table1"].format(exo_mass)} -->')
+    xml.add(f'<geom name="{side}_{link}_bar" class="exo_link" size="{nums(*look["bar_half_xy"], 0.5 * length)}" '
+            f'pos="{nums(0, _side_sign(side) * look["bar_offset"], -0.5 * length)}" mass="{num(exo_mass)}"/>')
+    xml.close()
 
-    # ----- tendons, actuators, sensors
-    w('  <tendon>')
+
+def _open_jointed_body(xml, side, link, joint_type, pos):
+    """Open the massless body of ``link`` at ``pos`` (m, parent frame) and add its hinge (range in rad)."""
+    lo, hi = JOINT_RANGE_DEG[joint_type]
+    xml.open(f'<body name="{side}_{link}" pos="{nums(*pos)}">')
+    xml.add(f'<joint name="{side}_{joint_type}" axis="0 {JOINT_AXIS[joint_type]} 0" '
+            f'range="{nums(lo * DEG, hi * DEG)}"/>')
+
+
+def _write_joint_hardware(xml, mounts, side, joint_type):
+    """The joint's disc and the lever out to the cylinder's child-side mount (drawing only, massless)."""
+    sgn = _side_sign(side)
+    hardware = JOINT_HARDWARE[joint_type]
+    disc_from, disc_to = hardware["disc_y"]
+    xml.add(capsule(f"{side}_{joint_type}_disc", (0, sgn * disc_from, 0), (0, sgn * disc_to, 0),
+                    hardware["disc_radius"], "visual"))
+    if "lever" in hardware:
+        y = sgn * CYL_PLANE_OFFSET[joint_type]  # the lever lies in the cylinder's plane
+        mount_x, mount_z = mounts[joint_type][1]
+        xml.add(capsule(f"{side}_{hardware['lever']}", (0, y, 0), (mount_x, y, mount_z), hardware["lever_radius"],
+                        "visual"))
+
+
+def _write_leg(xml, wearer, mounts, side):
+    """One leg: the hip cylinder's pelvis end and lever, then thigh, shank and foot (m, kg)."""
+    sgn = _side_sign(side)
+    hip_y = sgn * wearer.hip_y
+    xml.add(f'<!-- {side} leg -->')
+    _write_cylinder_end(xml, mounts, side, "hip", "parent", joint_y=hip_y)
+    # the hip's lever is the pelvis-side mount (the long arm runs down the thigh)
+    hip_lever_tip = (mounts["hip"][0][0], hip_y + sgn * CYL_PLANE_OFFSET["hip"], mounts["hip"][0][1])
+    xml.add(capsule(f"{side}_hip_lever", (0, hip_y + sgn * 0.08, 0), hip_lever_tip, 0.012, "visual"))
+    _open_limb_link(xml, wearer, side, "thigh", (0, hip_y, 0))
+    xml.add(capsule(f"{side}_thigh_collision", (0, 0, -0.1), (0, 0, -wearer.thigh), 0.06, "collision"))
+    _write_joint_hardware(xml, mounts, side, "hip")
+    _write_cylinder_end(xml, mounts, side, "hip", "child")
+    _write_cylinder_end(xml, mounts, side, "knee", "parent", (0.0, -wearer.thigh))
+    _open_limb_link(xml, wearer, side, "shank", (0, 0, -wearer.thigh))
+    xml.add(capsule(f"{side}_shank_collision", (0, 0, 0), (0, 0, -wearer.shank + 0.08), 0.05, "collision"))
+    _write_joint_hardware(xml, mounts, side, "knee")
+    _write_cylinder_end(xml, mounts, side, "knee", "child")
+    _write_cylinder_end(xml, mounts, side, "ankle", "parent", (0.0, -wearer.shank))
+    _write_foot(xml, wearer, mounts, side)
+    xml.close()  # shank
+    xml.close()  # thigh
+
+
+def _write_foot(xml, wearer, mounts, side):
+    """The foot below the ankle: Winter's foot box, the Table-1 sole plate and its collision box (m, kg)."""
+    _open_jointed_body(xml, side, "foot", "ankle", (0, 0, -wearer.shank))
+    foot_x = wearer.foot_com_x  # foot box centre = Winter COM (see anthropometry.ANKLE_FROM_HEEL)
+    xml.open(f'<body name="{side}_foot_wearer">')
+    foot_size = nums(0.5 * wearer.foot_length, 0.5 * wearer.foot_width, 0.5 * wearer.ankle_height)
+    xml.add(f'<geom name="{side}_foot" class="wearer" type="box" size="{foot_size}" '
+            f'pos="{nums(foot_x, 0, -0.5 * wearer.ankle_height)}" mass="{num(wearer.mass["foot"])}" '
+            'material="fabric"/>')
+    xml.close()
+    plate = SOLE_PLATE_THICKNESS
+    plate_pos = nums(foot_x, 0, -wearer.ankle_height - 0.5 * plate)
+    # the plate, and so the collision box, overhangs the foot by 1 cm all round
+    plate_size = nums(0.5 * wearer.foot_length + 0.01, 0.5 * wearer.foot_width + 0.01, 0.5 * plate)
+    xml.open(f'<body name="{side}_foot_exo">')
+    xml.add(f'<!-- Table 1: foot {EXO_LINK_MASS["foot"]} kg, as the sole plate (12 mm) -->')
+    xml.add(f'<geom name="{side}_sole_plate" class="exo_link" size="{plate_size}" pos="{plate_pos}" '
+            f'mass="{num(EXO_LINK_MASS["foot"])}"/>')
+    xml.close()
+    xml.add(f'<geom name="{side}_foot_collision" class="collision" type="box" size="{plate_size}" '
+            f'pos="{plate_pos}"/>')
+    xml.add(f'<site name="{side}_foot_sole" pos="{nums(foot_x, 0, -wearer.ankle_height - plate)}"/>')
+    _write_joint_hardware(xml, mounts, side, "ankle")
+    _write_cylinder_end(xml, mounts, side, "ankle", "child")
+    xml.close()
+
+
+def _write_arm(xml, wearer, mounts, side, payload_kg):
+    """One arm: the shoulder cylinder's back-frame end, then upper arm, forearm and hand (m, kg)."""
+    shoulder_y = _side_sign(side) * wearer.shoulder_y
+    xml.add(f'<!-- {side} arm -->')
+    # shoulder barrel on the back frame (pelvis body), relative to the shoulder joint at (0, shoulder_y, trunk)
+    _write_cylinder_end(xml, mounts, side, "shoulder", "parent", (0.0, wearer.trunk), joint_y=shoulder_y)
+    _open_limb_link(xml, wearer, side, "upper_arm", (0, shoulder_y, wearer.trunk))
+    _write_joint_hardware(xml, mounts, side, "shoulder")
+    _write_cylinder_end(xml, mounts, side, "shoulder", "child")
+    _write_cylinder_end(xml, mounts, side, "elbow", "parent", (0.0, -wearer.upper_arm))
+    _open_limb_link(xml, wearer, side, "forearm", (0, 0, -wearer.upper_arm))
+    _write_joint_hardware(xml, mounts, side, "elbow")
+    _write_cylinder_end(xml, mounts, side, "elbow", "child")
+    _write_hand(xml, wearer, side, payload_kg)
+    xml.close()  # forearm
+    xml.close()  # upper arm
+
+
+def _write_hand(xml, wearer, side, payload_kg):
+    """The hand, rigid on the forearm: Winter's hand box, the Table-1 gauntlet and half the payload (m, kg)."""
+    sgn = _side_sign(side)
+    xml.open(f'<body name="{side}_hand" pos="{nums(0, 0, -wearer.forearm)}">')
+    xml.add('<!-- no wrist DOF: the hand is rigid on the forearm (the 3 kg wrist actuator is left out) -->')
+    hand_com_z = -wearer.com_frac["hand"] * wearer.hand
+    xml.open(f'<body name="{side}_hand_wearer">')
+    xml.add(f'<geom name="{side}_hand" class="skin" type="box" size="{nums(0.025, 0.04, 0.5 * wearer.hand)}" '
+            f'pos="{nums(0, 0, hand_com_z)}" mass="{num(wearer.mass["hand"])}"/>')
+    xml.close()
+    xml.open(f'<body name="{side}_hand_exo">')
+    xml.add(f'<!-- Table 1: hand {EXO_LINK_MASS["hand"]} kg, gauntlet -->')
+    xml.add(f'<geom name="{side}_gauntlet" class="exo_link" size="0.035 0.012 {num(0.35 * wearer.hand)}" '
+            f'pos="{nums(0, sgn * 0.052, hand_com_z)}" mass="{num(EXO_LINK_MASS["hand"])}"/>')
+    xml.close()
+    xml.add(f'<geom name="{side}_hand_collision" class="collision" type="box" '
+            f'size="{nums(0.03, 0.05, 0.5 * wearer.hand)}" pos="{nums(0, 0, hand_com_z)}"/>')
+    xml.open(f'<body name="{side}_hand_payload" pos="{nums(0, 0, -wearer.hand)}">')
+    xml.add('<!-- half the payload (carried in both hands); body.load_model(payload_kg=...) overrides -->')
+    xml.add(f'<geom name="{side}_payload" type="box" size="0.06 0.06 0.06" pos="0 0 -0.04" '
+            f'mass="{num(0.5 * payload_kg)}" material="payload"/>')
+    xml.close()
+    xml.close()
+
+
+def _write_cylinders(xml):
+    """One spatial tendon, motor and three sensors per cylinder, in exo_mj.constants.CYLINDERS order (m, N)."""
+    xml.open('<tendon>')
     for cyl in C.CYLINDERS:
-        jt = C.CYLINDER_TYPE[cyl]
-        g = C.CYLINDER_GEOMETRY[jt]
+        joint_type = C.CYLINDER_TYPE[cyl]
+        g = C.CYLINDER_GEOMETRY[joint_type]
         lmin = g["stroke"] + g["dead_length"]
-        w(f'    <!-- {jt}: bore {g["bore"] * 1e3:g} mm, stroke {g["stroke"]:g} m; range = [stroke + dead length, '
-          '+ stroke] -->')
-        w(f'    <spatial name="{cyl}" class="cyl" range="{_v(lmin, lmin + g["stroke"])}">')
-        w(f'      <site site="{cyl}_base"/>')
-        w(f'      <site site="{cyl}_rod"/>')
-        w('    </spatial>')
-    w('  </tendon>')
-    w('')
-    w('  <actuator>')
-    w('    <!-- drive order = exo_mj.constants.CYLINDERS; ctrlrange = +-pi/4 bore^2 x 210 bar (cap side) -->')
+        xml.add(f'<!-- {joint_type}: bore {g["bore"] * 1e3:g} mm, stroke {g["stroke"]:g} m; range = '
+                '[stroke + dead length, + stroke] -->')
+        xml.open(f'<spatial name="{cyl}" class="cyl" range="{nums(lmin, lmin + g["stroke"])}">')
+        xml.add(f'<site site="{cyl}_base"/>')
+        xml.add(f'<site site="{cyl}_rod"/>')
+        xml.close("spatial")
+    xml.close("tendon")
+    xml.blank()
+    xml.open('<actuator>')
+    xml.add('<!-- drive order = exo_mj.constants.CYLINDERS; ctrlrange = +-pi/4 bore^2 x 210 bar (cap side) -->')
     for cyl in C.CYLINDERS:
-        F = C.max_extend_force(C.CYLINDER_TYPE[cyl])
-        w(f'    <motor name="{cyl}" class="hydraulic" tendon="{cyl}" ctrlrange="{_v(-F, F)}"/>')
-    w('  </actuator>')
-    w('')
-    w('  <sensor>')
+        force = C.max_extend_force(C.CYLINDER_TYPE[cyl])
+        xml.add(f'<motor name="{cyl}" class="hydraulic" tendon="{cyl}" ctrlrange="{nums(-force, force)}"/>')
+    xml.close("actuator")
+    xml.blank()
+    xml.open('<sensor>')
     for cyl in C.CYLINDERS:
-        w(f'    <tendonpos name="{cyl}_length" tendon="{cyl}"/>')
-        w(f'    <tendonvel name="{cyl}_vel" tendon="{cyl}"/>')
-        w(f'    <actuatorfrc name="{cyl}_force" actuator="{cyl}"/>')
-    w('  </sensor>')
-    w('')
-    w('  <keyframe>')
+        xml.add(f'<tendonpos name="{cyl}_length" tendon="{cyl}"/>')
+        xml.add(f'<tendonvel name="{cyl}_vel" tendon="{cyl}"/>')
+        xml.add(f'<actuatorfrc name="{cyl}_force" actuator="{cyl}"/>')
+    xml.close("sensor")
+
+
+def _write_keyframes(xml, keyframe_root):
+    """One <key> per exo_mj.constants.KEYFRAMES entry (qpos in m and rad)."""
+    xml.open('<keyframe>')
     for key in C.KEYFRAMES:
-        qpos = keyframe_qpos_list(key, keyframe_root)
-        w(f'    <key name="{key}" qpos="{_v(*qpos)}"/>')
-    w('  </keyframe>')
-    w('</mujoco>')
-    return "\n".join(_wrap(x) for x in L) + "\n"
-
-
-def _wrap(text, width=120):
-    """Break an over-long element line between attributes (continuation indented 4 more), to keep <= 120 columns."""
-    stripped = text.lstrip()
-    if len(text) <= width or not stripped.startswith("<") or stripped.startswith("<!--"):
-        return text
-    indent = " " * (len(text) - len(stripped) + 4)
-    parts = stripped.replace('" ', '"\0').split("\0")
-    out, cur = [], text[: len(text) - len(stripped)] + parts[0]
-    for part in parts[1:]:
-        if len(cur) + 1 + len(part) > width:
-            out.append(cur)
-            cur = indent + part
-        else:
-            cur += " " + part
-    out.append(cur)
-    return "\n".join(out)
+        xml.add(f'<key name="{key}" qpos="{nums(*keyframe_qpos_list(key, keyframe_root))}"/>')
+    xml.close("keyframe")
 
 
 def keyframe_qpos_list(key, keyframe_root=None):
