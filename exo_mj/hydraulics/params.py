@@ -1,9 +1,10 @@
 """Hydraulic parameters: frozen dataclasses, SI units, every field with its unit, source and allowed range.
 
-Defaults are the recommended sets of ``shared/reference/hydraulics-data.md`` (section numbers are cited in each
-field's ``source``). Tags follow that note: V = read in a public source, R = recalled from a catalogue,
-D = derived or designed here (the derivation is in the field's doc). Values load from and are overridden through
-a TOML file (``models/hydraulics.toml``) whose keys are the dataclass field names, e.g.::
+Every field's ``source`` names a public reference or a section of ``docs/sources.md``, which gives the original
+reference and, for a derived value, its derivation. Tags (explained in docs/sources.md): V = read in a public
+source, R = taken from a public source not checked against its full text, D = derived or designed here. Values
+load from and are overridden through a TOML file (``models/hydraulics.toml``) whose keys are the dataclass field
+names, e.g.::
 
     [valve]
     rated_current = 0.030          # A
@@ -43,14 +44,16 @@ def _nonneg(default, unit, source, doc, hi=None):
 class Fluid:
     """Working fluid HLP 46 (ISO VG 46 mineral oil) and the pressure conventions. Pressures are gauge, tank = 0."""
 
-    density: float = _pos(870.0, "kg/m^3", "hydraulics-data.md §3.1 (Hopsan default; V)", "rho", hi=2000.0)
-    bulk_modulus: float = _pos(1.2e9, "Pa", "hydraulics-data.md §3.3 recommended for manifolds/valves (D)",
+    density: float = _pos(870.0, "kg/m^3", "docs/sources.md#density-and-viscosity (Hopsan default; V)", "rho",
+                          hi=2000.0)
+    bulk_modulus: float = _pos(1.2e9, "Pa", "docs/sources.md#bulk-modulus: recommended for manifolds/valves (D)",
                                "B_zh: effective bulk modulus in valve and cylinder chambers", hi=3e9)
-    tank_pressure: float = _f(0.0, "Pa", "hydraulics-data.md §1.3 p_t = 0 bar gauge (D)", "p_sl: drain/tank pressure",
+    tank_pressure: float = _f(0.0, "Pa", "docs/sources.md#orifice-law: p_t = 0 bar gauge (D)",
+                              "p_sl: drain/tank pressure",
                               lo=-1e5, hi=1e6)
     cavitation_pressure: float = _f(-0.95e5, "Pa", "0.05 bar absolute vapour/air-release floor, gauge (D)",
                                     "pressures are floored here; every clamp is counted", lo=-1.0e5, hi=0.0)
-    laminar_pressure: float = _pos(0.2e5, "Pa", "hydraulics-data.md §1.4/§3.4: sqrt law regularised below 0.2 bar (D)",
+    laminar_pressure: float = _pos(0.2e5, "Pa", "docs/sources.md#orifice-law: sqrt law regularised below 0.2 bar (D)",
                                    "orifice law turns linear (laminar) below this pressure drop", hi=5e5)
 
 
@@ -59,78 +62,102 @@ class ServoValve:
     """Two-stage servo valve: torque motor, double nozzle-flapper pilot, spool with feedback rod (paper §2.1).
 
     Target class: Rexroth 4WS2EM 6, Q_N = 10 l/min at 70 bar valve drop, rated current 30 mA
-    (hydraulics-data.md §1.3). Sign convention: positive current -> positive flapper deflection h -> nozzle 1
+    (docs/sources.md#servo-valve). Sign convention: positive current -> positive flapper deflection h -> nozzle 1
     closes -> p_y1 rises -> spool x_s > 0 -> supply to chamber A (cylinder extends).
     """
 
     # (2.1)-(2.2) coil
-    coil_resistance: float = _pos(85.0, "ohm", "Rexroth RE 29583 coil 11, 85 ohm (V)", "R_y", hi=1e4)
-    coil_inductance: float = _pos(0.2, "H", "hydraulics-data.md §1.1 typical 0.1-0.3 H (D L)", "L_y", hi=10.0)
+    coil_resistance: float = _pos(85.0, "ohm",
+                                  "Rexroth RE 29583 coil 11, 85 ohm, docs/sources.md#catalogue-class-and-coil (V)",
+                                  "R_y", hi=1e4)
+    coil_inductance: float = _pos(0.2, "H", "docs/sources.md#catalogue-class-and-coil: typical 0.1-0.3 H (D L)", "L_y",
+                                  hi=10.0)
     armature_line_length: float = _pos(5.9e-3, "m", "D: chosen so that C_l(i_N) = K_t (back-EMF consistent with "
                                        "the torque constant)", "l_g: mean line of the armature, in (2.2)", hi=0.1)
     air_gap: float = _pos(0.25e-3, "m", "typical torque-motor air gap 0.2-0.3 mm (D L)",
                           "delta_0; (2.2) uses delta = 3 delta_0", hi=5e-3)
-    rated_current: float = _pos(0.030, "A", "Rexroth RE 29583 coil 11, 30 mA (V)", "i_N: 100 % spool stroke", hi=1.0)
+    rated_current: float = _pos(0.030, "A",
+                                "Rexroth RE 29583 coil 11, 30 mA, docs/sources.md#catalogue-class-and-coil (V)",
+                                "i_N: 100 % spool stroke", hi=1.0)
     current_loop_time_constant: float = _pos(0.1e-3, "s", "current-feedback amplifier, ~1.6 kHz loop (D)",
                                              "first-order lag of the current-controlled amplifier", hi=0.1)
     # (2.3) armature and flapper
-    torque_constant: float = _pos(0.368, "N m/A", "hydraulics-data.md §1.3 K_t (D M)", "K_t: P_em*l = K_t*i", hi=100.0)
-    armature_stiffness: float = _pos(3.0, "N m/rad", "hydraulics-data.md §1.3 K_a - K_m = 6 - 3 (D L)",
+    torque_constant: float = _pos(0.368, "N m/A", "docs/sources.md#torque-motor-and-feedback-wire K_t (D M)",
+                                  "K_t: P_em*l = K_t*i", hi=100.0)
+    armature_stiffness: float = _pos(3.0, "N m/rad",
+                                     "docs/sources.md#torque-motor-and-feedback-wire K_a - K_m = 6 - 3 (D L)",
                                      "c_emp: flexure tube minus magnetic spring", hi=1e3)
-    armature_inertia: float = _pos(2.0e-7, "kg m^2", "hydraulics-data.md §1.3 J_a (D L)", "J_ya", hi=1e-3)
-    armature_damping: float = _nonneg(7.0e-4, "N m s/rad", "hydraulics-data.md §1.3 B_a, zeta ~ 0.4 (D L)", "k_tr",
+    armature_inertia: float = _pos(2.0e-7, "kg m^2", "docs/sources.md#torque-motor-and-feedback-wire J_a (D L)", "J_ya",
+                                   hi=1e-3)
+    armature_damping: float = _nonneg(7.0e-4, "N m s/rad",
+                                      "docs/sources.md#torque-motor-and-feedback-wire B_a, zeta ~ 0.4 (D L)", "k_tr",
                                       hi=1.0)
-    flapper_length: float = _pos(9.0e-3, "m", "hydraulics-data.md §1.3 r (D M)", "l: pivot to nozzle axis; h = l*phi",
-                                 hi=0.1)
-    feedback_arm: float = _pos(23.0e-3, "m", "hydraulics-data.md §1.3 r + b (D M)",
+    flapper_length: float = _pos(9.0e-3, "m", "docs/sources.md#torque-motor-and-feedback-wire r (D M)",
+                                 "l: pivot to nozzle axis; h = l*phi", hi=0.1)
+    feedback_arm: float = _pos(23.0e-3, "m", "docs/sources.md#torque-motor-and-feedback-wire r + b (D M)",
                                "l_oc: pivot to feedback ball; z_ct = l_oc*phi + x_s", hi=0.2)
-    feedback_wire_modulus: float = _pos(2.0e11, "Pa", "spring steel E (textbook, R H)", "E_ct", hi=5e11)
-    feedback_wire_diameter: float = _pos(0.6214e-3, "m", "D: gives K_w = 3EJ/l^3 = 1600 N/m (hydraulics-data.md §1.3)",
+    feedback_wire_modulus: float = _pos(2.0e11, "Pa",
+                                        "spring steel E (textbook), "
+                                        "docs/sources.md#torque-motor-and-feedback-wire (R H)", "E_ct", hi=5e11)
+    feedback_wire_diameter: float = _pos(0.6214e-3, "m",
+                                         "D: gives K_w = 3EJ/l^3 = 1600 N/m "
+                                         "(docs/sources.md#torque-motor-and-feedback-wire)",
                                          "feedback rod diameter; J_ct = pi d^4/64", hi=5e-3)
-    feedback_wire_length: float = _pos(14.0e-3, "m", "hydraulics-data.md §1.3 b (D M)", "l_cn: free length of the rod",
-                                       hi=0.1)
+    feedback_wire_length: float = _pos(14.0e-3, "m", "docs/sources.md#torque-motor-and-feedback-wire b (D M)",
+                                       "l_cn: free length of the rod", hi=0.1)
     nozzle_force_factor: float = _f(1.045, "-", "paper (2.3): P_gd = (1.03-1.06)(p_y1-p_y2)F_c", "jet force factor",
                                     lo=1.0, hi=1.2)
     flapper_stop_stiffness: float = _pos(1.0e3, "N m/rad", "D: flapper touching a nozzle, stiff contact",
                                          "armature torque per rad beyond |h| = h0", hi=1e7)
     # (2.4) pilot stage
-    nozzle_diameter: float = _pos(0.45e-3, "m", "hydraulics-data.md §1.3 d_n (D M)", "d_c; F_c = pi d_c^2/4", hi=5e-3)
-    flapper_gap: float = _pos(35.0e-6, "m", "hydraulics-data.md §1.3 x_f0 (D M)", "h_0: nozzle-flapper gap at null",
+    nozzle_diameter: float = _pos(0.45e-3, "m", "docs/sources.md#pilot-stage d_n (D M)", "d_c; F_c = pi d_c^2/4",
+                                  hi=5e-3)
+    flapper_gap: float = _pos(35.0e-6, "m", "docs/sources.md#pilot-stage x_f0 (D M)", "h_0: nozzle-flapper gap at null",
                               hi=1e-3)
-    inlet_orifice_diameter: float = _pos(0.25e-3, "m", "hydraulics-data.md §1.3 d_0 (D M)", "fixed throttle f_dr",
+    inlet_orifice_diameter: float = _pos(0.25e-3, "m", "docs/sources.md#pilot-stage d_0 (D M)", "fixed throttle f_dr",
                                          hi=5e-3)
-    inlet_discharge: float = _pos(0.61, "-", "Merritt pi/(pi+2) (R H)", "mu_dr", hi=1.0)
-    nozzle_discharge: float = _pos(0.61, "-", "hydraulics-data.md §3.4 (D M)", "curtain mu in k_c'", hi=1.0)
-    control_chamber_volume: float = _pos(1.0e-7, "m^3", "hydraulics-data.md §1.3 V_c (D L)",
+    inlet_discharge: float = _pos(0.61, "-", "Merritt pi/(pi+2), docs/sources.md#orifice-law (R H)", "mu_dr", hi=1.0)
+    nozzle_discharge: float = _pos(0.61, "-", "docs/sources.md#pilot-stage (D M)", "curtain mu in k_c'", hi=1.0)
+    control_chamber_volume: float = _pos(1.0e-7, "m^3", "docs/sources.md#pilot-stage V_c (D L)",
                                          "V_yi: each spool-end chamber at null", hi=1e-4)
     # (2.5) spool
-    spool_diameter: float = _pos(5.3e-3, "m", "hydraulics-data.md §1.3 d_s (D M)", "d_3; F_3 = pi d_3^2/4", hi=0.05)
-    spool_mass: float = _pos(3.0e-3, "kg", "hydraulics-data.md §1.3 m_s (D M)", "m_3", hi=1.0)
-    spool_damping: float = _nonneg(3.0, "N s/m", "hydraulics-data.md §1.3 B_s (D M)", "k_tr3", hi=1e4)
+    spool_diameter: float = _pos(5.3e-3, "m", "docs/sources.md#spool-and-metering-edges d_s (D M)",
+                                 "d_3; F_3 = pi d_3^2/4", hi=0.05)
+    spool_mass: float = _pos(3.0e-3, "kg", "docs/sources.md#spool-and-metering-edges m_s (D M)", "m_3", hi=1.0)
+    spool_damping: float = _nonneg(3.0, "N s/m", "docs/sources.md#spool-and-metering-edges B_s (D M)", "k_tr3", hi=1e4)
     spool_spring: float = _nonneg(0.0, "N/m", "none in a mechanical-feedback valve (paper's c_pr3 = 0)", "c_pr3",
                                   hi=1e7)
     spool_coulomb_friction: float = _nonneg(0.1, "N", "D L: well below the 0.2 % threshold force", "R_tr3", hi=100.0)
-    spool_stop: float = _pos(0.39e-3, "m", "hydraulics-data.md §1.3 x_max = 1.3 x_r (D L)", "mechanical spool stop",
-                             hi=0.01)
+    spool_stop: float = _pos(0.39e-3, "m", "docs/sources.md#spool-and-metering-edges x_max = 1.3 x_r (D L)",
+                             "mechanical spool stop", hi=0.01)
     spool_stop_stiffness: float = _pos(1.0e6, "N/m", "D: steel stop, stiff relative to K_w", "", hi=1e10)
     # main stage
-    port_width: float = _pos(12.0e-3, "m", "hydraulics-data.md §1.3: w = 10.2 mm sized without flow force; +18 % "
-                             "offsets this model's flow-force droop at rated flow (tests/test_valve.py, D)",
+    port_width: float = _pos(12.0e-3, "m",
+                             "docs/sources.md#rated-flow-and-pressure-drop: w = 10.2 mm sized without flow force; "
+                             "+18 % offsets this model's flow-force droop at rated flow "
+                             "(tests/test_hydraulics.py::test_rated_flow_within_5_percent_of_10_lpm, D)",
                              "mu_3 pi d_3 k_n3 / mu_3: metering-edge area gradient", hi=0.2)
-    spool_discharge: float = _pos(0.61, "-", "Merritt (R H)", "mu_3", hi=1.0)
-    underlap: float = _nonneg(0.5e-6, "m", "Rexroth overlap E: 0-0.5 % negative (V); 0.5 um (D)",
+    spool_discharge: float = _pos(0.61, "-", "Merritt, docs/sources.md#orifice-law (R H)", "mu_3", hi=1.0)
+    underlap: float = _nonneg(0.5e-6, "m",
+                              "Rexroth overlap E: 0-0.5 % negative (V); 0.5 um (D); "
+                              "docs/sources.md#spool-and-metering-edges",
                               "all four edges open by this at null, so the null is well posed", hi=1e-4)
     opening_smoothing: float = _pos(0.05e-6, "m", "D: numerical, << underlap", "positive part smoothed over this",
                                     hi=1e-5)
-    flow_force_factor: float = _nonneg(1.0, "-", "steady flow force 2 Cd Cv cos(69 deg) w x dp (Merritt; R H)",
+    flow_force_factor: float = _nonneg(1.0, "-", "steady flow force 2 Cd Cv cos(69 deg) w x dp (Merritt; "
+                                       "docs/sources.md#spool-and-metering-edges; R H)",
                                        "multiplies the flow force R_gd3; 0 switches it off", hi=2.0)
-    jet_angle: float = _f(69.0 * math.pi / 180.0, "rad", "Merritt, sharp-edged port (R H)", "", lo=0.0, hi=math.pi / 2)
-    # reduced fidelity level (hydraulics-data.md §1.6)
-    reduced_time_constant: float = _pos(1.9e-3, "s", "hydraulics-data.md §1.6 fit at 210 bar (D); "
-                                        "tests/test_reduced.py refits it to the full model",
+    jet_angle: float = _f(69.0 * math.pi / 180.0, "rad",
+                          "Merritt, sharp-edged port, docs/sources.md#spool-and-metering-edges (R H)", "", lo=0.0,
+                          hi=math.pi / 2)
+    # reduced fidelity level (docs/sources.md#reduced-order-valve)
+    reduced_time_constant: float = _pos(1.9e-3, "s",
+                                        "docs/sources.md#reduced-order-valve fit at 210 bar (D); checked against the "
+                                        "full model by tests/test_hydraulics.py::test_reduced_fidelity_against_full",
                                         "tau_v at reference pressure; tau_v ~ p_s^-1/2", hi=1.0)
-    reduced_reference_pressure: float = _pos(210e5, "Pa", "hydraulics-data.md §1.6", "", hi=1e8)
-    rated_stroke: float = _pos(0.30e-3, "m", "hydraulics-data.md §1.3 x_r (D M)", "spool stroke at i_N", hi=0.01)
+    reduced_reference_pressure: float = _pos(210e5, "Pa", "docs/sources.md#reduced-order-valve", "", hi=1e8)
+    rated_stroke: float = _pos(0.30e-3, "m", "docs/sources.md#rated-flow-and-pressure-drop x_r (D M)",
+                               "spool stroke at i_N", hi=0.01)
 
     @property
     def feedback_stiffness(self):
@@ -160,17 +187,19 @@ def _cyl(bore, rod, stroke, dead_length, coulomb, viscous, source):
                 viscous_friction=viscous, _source=source)
 
 
-# hydraulics-data.md §4.2 bores (ISO 3320) and friction scaled by seal diameter; strokes sized to the body model's
-# lever arms (Table 3) and joint ranges, see models/README.md. With Table 3's lever arms (2-2.5x those of §4.2) the
-# strokes are long, so the shoulder uses 25/12 instead of §4.2's 32/16 (with 32/16 hips and shoulders the stand-up
-# peak would need ~55 l/min); the hip keeps 32/16 because walking needs up to 8.6 kN where its moment arm is small
-# (hip extension), beyond the 7.9 kN annulus force of a 25/12 cylinder at 210 bar.
+# docs/sources.md#bores-and-rods (ISO 3320 bores) and #friction-and-leakage (friction scaled by seal diameter);
+# strokes sized to the body model's lever arms (Table 3) and joint ranges, see models/README.md. With Table 3's lever
+# arms (2-2.5x those of the first sizing) the strokes are long, so the shoulder uses 25/12 instead of the first
+# sizing's 32/16 (with 32/16 hips and shoulders the stand-up peak would need ~55 l/min); the hip keeps 32/16 because
+# walking needs up to 8.6 kN where its moment arm is small (hip extension), beyond the 7.9 kN annulus force of a 25/12
+# cylinder at 210 bar.
 CYLINDER_DEFAULTS = {
-    "knee": _cyl(0.025, 0.012, 0.22, 0.10, 150.0, 1000.0, "§4.2 knee 25/12"),
-    "hip": _cyl(0.032, 0.016, 0.24, 0.10, 200.0, 1400.0, "§4.2 hip 32/16"),
-    "ankle": _cyl(0.025, 0.012, 0.14, 0.09, 150.0, 1000.0, "§4.2 ankle 25/12"),
-    "shoulder": _cyl(0.025, 0.012, 0.16, 0.09, 150.0, 1000.0, "25/12: 86 / 112 bar at the paper's 4.23 kN"),
-    "elbow": _cyl(0.020, 0.010, 0.15, 0.09, 100.0, 700.0, "§4.2 elbow 20/10"),
+    "knee": _cyl(0.025, 0.012, 0.22, 0.10, 150.0, 1000.0, "docs/sources.md#bores-and-rods knee 25/12"),
+    "hip": _cyl(0.032, 0.016, 0.24, 0.10, 200.0, 1400.0, "docs/sources.md#bores-and-rods hip 32/16"),
+    "ankle": _cyl(0.025, 0.012, 0.14, 0.09, 150.0, 1000.0, "docs/sources.md#bores-and-rods ankle 25/12"),
+    "shoulder": _cyl(0.025, 0.012, 0.16, 0.09, 150.0, 1000.0,
+                     "docs/sources.md#bores-and-rods 25/12: 86 / 112 bar at the paper's 4.23 kN"),
+    "elbow": _cyl(0.020, 0.010, 0.15, 0.09, 100.0, 700.0, "docs/sources.md#bores-and-rods elbow 20/10"),
 }
 
 
@@ -178,26 +207,36 @@ CYLINDER_DEFAULTS = {
 class Cylinder:
     """Double-acting cylinder, paper (2.6) and (3.1). z = 0 fully retracted; chamber A = cap side, B = annulus."""
 
-    bore: float = _pos(0.025, "m", "hydraulics-data.md §4.2 (D, ISO 3320)", "piston diameter; F_gd = pi D^2/4", hi=0.5)
-    rod_diameter: float = _pos(0.012, "m", "hydraulics-data.md §4.2 (D, ISO 3320)", "F_um = pi (D^2 - d^2)/4", hi=0.5)
+    bore: float = _pos(0.025, "m", "docs/sources.md#bores-and-rods (D, ISO 3320)", "piston diameter; F_gd = pi D^2/4",
+                       hi=0.5)
+    rod_diameter: float = _pos(0.012, "m", "docs/sources.md#bores-and-rods (D, ISO 3320)", "F_um = pi (D^2 - d^2)/4",
+                               hi=0.5)
     stroke: float = _pos(0.22, "m", "sized to the body's joint ranges (models/README.md, D)", "", hi=2.0)
     dead_length: float = _pos(0.10, "m", "end caps, gland and rod eyes (D)",
                               "retracted pin-to-pin length = stroke + dead_length", hi=2.0)
-    dead_volume_a: float = _pos(5.0e-6, "m^3", "hydraulics-data.md §4.2: 5 cm^3 per side, valve on cylinder (D)",
+    dead_volume_a: float = _pos(5.0e-6, "m^3",
+                                "docs/sources.md#dead-volumes-and-rod-mass: 5 cm^3 per side, valve on cylinder (D)",
                                 "V_gd at z = 0, cap side incl. passages", hi=1e-2)
-    dead_volume_b: float = _pos(5.0e-6, "m^3", "hydraulics-data.md §4.2 (D)", "annulus side at z = stroke", hi=1e-2)
-    rod_mass: float = _pos(0.5, "kg", "hydraulics-data.md §4.2: piston + rod 0.3-0.8 kg (D)",
+    dead_volume_b: float = _pos(5.0e-6, "m^3", "docs/sources.md#dead-volumes-and-rod-mass (D)",
+                                "annulus side at z = stroke", hi=1e-2)
+    rod_mass: float = _pos(0.5, "kg", "docs/sources.md#dead-volumes-and-rod-mass: piston + rod 0.3-0.8 kg (D)",
                            "m_gd of the piston and rod (prescribed-load mode only)", hi=100.0)
-    viscous_friction: float = _nonneg(1000.0, "N s/m", "hydraulics-data.md §4.2, scaled from HyL 700 N s/m (D)",
+    viscous_friction: float = _nonneg(1000.0, "N s/m",
+                                      "docs/sources.md#friction-and-leakage, scaled from HyL 700 N s/m (D)",
                                       "k_tr.gd", hi=1e6)
-    coulomb_friction: float = _nonneg(150.0, "N", "hydraulics-data.md §4.2, scaled from HyL 100 N (D)",
+    coulomb_friction: float = _nonneg(150.0, "N", "docs/sources.md#friction-and-leakage, scaled from HyL 100 N (D)",
                                       "smoothed: F_c v / sqrt(v^2 + v_f^2)", hi=1e5)
-    friction_velocity: float = _pos(0.01, "m/s", "hydraulics-data.md §4.2 Stribeck velocity 0.01-0.02 (D)", "",
+    friction_velocity: float = _pos(0.01, "m/s",
+                                    "docs/sources.md#friction-and-leakage: Stribeck velocity 0.01-0.02 (D)", "",
                                     hi=1.0)
-    leakage: float = _nonneg(1.7e-13, "m^3/(s Pa)", "HyL scripts, hydraulics-data.md §4.1 (V H)",
+    leakage: float = _nonneg(1.7e-13, "m^3/(s Pa)", "HyL scripts, docs/sources.md#friction-and-leakage (V H)",
                              "internal leakage A -> B", hi=1e-9)
-    stop_stiffness: float = _pos(1.0e7, "N/m", "Project Chrono ChHydraulicActuator end stop (V)", "", hi=1e11)
-    stop_damping: float = _nonneg(5.0e3, "N s/m", "Project Chrono ChHydraulicActuator end stop (V)", "", hi=1e8)
+    stop_stiffness: float = _pos(1.0e7, "N/m",
+                                 "Project Chrono ChHydraulicCylinder::EvalForce end damper, "
+                                 "docs/sources.md#end-stops (V)", "", hi=1e11)
+    stop_damping: float = _nonneg(5.0e3, "N s/m",
+                                  "Project Chrono ChHydraulicCylinder::EvalForce end damper, "
+                                  "docs/sources.md#end-stops (V)", "", hi=1e8)
 
     @property
     def area_a(self):
@@ -220,11 +259,14 @@ class Cylinder:
 class Pump:
     """Variable-displacement axial-piston pump with pressure regulator (Rexroth A10VSO 18 DR), paper (4.1)-(4.6)."""
 
-    displacement: float = _pos(18e-6, "m^3/rev", "Rexroth RD 92711, A10VSO 18 (R H)", "q_n at gamma_max", hi=1e-3)
-    shaft_speed: float = _pos(3000 * 2 * math.pi / 60, "rad/s", "hydraulics-data.md §2.3-2.4: 1500 rpm gives 27 l/min, "
+    displacement: float = _pos(18e-6, "m^3/rev",
+                               "Rexroth RD 92711, A10VSO 18, docs/sources.md#pump-catalogue-data (R H)",
+                               "q_n at gamma_max", hi=1e-3)
+    shaft_speed: float = _pos(3000 * 2 * math.pi / 60, "rad/s", "docs/sources.md#shaft-speed: 1500 rpm gives 27 l/min, "
                               "short of the ~45 l/min peak of the stand-up; 3000 rpm (<= 3300 rpm max, RD 92711) (D)",
                               "omega_n", hi=1000.0)
-    leakage: float = _nonneg(1e-12, "m^3/(s Pa)", "Hopsan pressure-controlled pump C_lp (V)",
+    leakage: float = _nonneg(1e-12, "m^3/(s Pa)",
+                             "Hopsan pressure-controlled pump C_lp, docs/sources.md#regulator-dynamics (V)",
                              "internal leakage; delivered flow = geometric - leakage*p", hi=1e-9)
     pressure_setpoint: float = _f(210e5, "Pa", "paper: 210 bar; remote regulator 20-210 bar (Fig. 4b)",
                                   "p_set: sets the regulator spring preload P_n = p_set*F_3.ogd", lo=20e5, hi=210e5)
@@ -234,16 +276,19 @@ class Pump:
     regulator_spool_mass: float = _pos(0.02, "kg", "D: 6 mm spool with spring seat", "m_3.ogd", hi=10.0)
     regulator_damping: float = _nonneg(20.0, "N s/m", "D: clearance damping plus damping orifice", "k_tr.ogd", hi=1e5)
     regulator_area: float = _pos(1.2566e-5, "m^2", "D: 4 mm measuring piston", "F_3.ogd", hi=1e-2)
-    regulator_spring: float = _pos(1.68e4, "N/m", "D: 0.3 mm opening at 4 bar = A10VSO DR droop (RD 92711, R L)",
+    regulator_spring: float = _pos(1.68e4, "N/m",
+                                   "D: 0.3 mm opening at 4 bar = A10VSO DR droop (RD 92711, R L; "
+                                   "docs/sources.md#pump-catalogue-data)",
                                    "c_pr.ogd", hi=1e8)
-    regulator_port_width: float = _pos(2.0e-3, "m", "D: gives ~30 ms de-stroke (hydraulics-data.md §2.2)",
+    regulator_port_width: float = _pos(2.0e-3, "m", "D: gives ~30 ms de-stroke (docs/sources.md#regulator-dynamics)",
                                        "mu pi k_n per unit opening / mu", hi=0.1)
-    regulator_discharge: float = _pos(0.61, "-", "Merritt (R H)", "mu_3 of the regulator edges", hi=1.0)
+    regulator_discharge: float = _pos(0.61, "-", "Merritt, docs/sources.md#orifice-law (R H)",
+                                      "mu_3 of the regulator edges", hi=1.0)
     regulator_lap: float = _nonneg(0.0, "m", "critical lap (D)", "overlap of the regulator edges", hi=1e-3)
     regulator_smoothing: float = _pos(1.0e-6, "m", "D: numerical", "positive part smoothed over this", hi=1e-4)
     regulator_stop: float = _pos(1.0e-3, "m", "D", "regulator spool travel each way", hi=0.05)
     bleed_diameter: float = _nonneg(0.5e-3, "m", "D: control-chamber bleed; damps the regulator loop "
-                                    "(numerics-and-speed.md §7)", "", hi=5e-3)
+                                    "(docs/sources.md#control-chamber-and-bleed)", "", hi=5e-3)
     # (4.6) control piston and swashplate
     control_piston_area: float = _pos(2.0e-4, "m^2", "D: 16 mm control piston", "F_uy", hi=0.1)
     control_mass: float = _pos(0.5, "kg", "D: piston plus swashplate reduced to the piston", "m_uy", hi=100.0)
@@ -252,10 +297,11 @@ class Pump:
     control_preload: float = _nonneg(200.0, "N", "D", "P_nn1", hi=1e5)
     control_resistance: float = _nonneg(0.0, "N", "D: neglected", "P_po, resistance of the regulating element",
                                         hi=1e5)
-    control_chamber_volume: float = _pos(5.0e-6, "m^3", "numerics-and-speed.md §3.1 (D)", "V_uy at y = 0", hi=1e-2)
+    control_chamber_volume: float = _pos(5.0e-6, "m^3", "docs/sources.md#control-chamber-and-bleed (D)",
+                                         "V_uy at y = 0", hi=1e-2)
     control_stop_stiffness: float = _pos(1.0e7, "N/m", "D", "", hi=1e11)
     # relief valve
-    relief_pressure: float = _pos(230e5, "Pa", "hydraulics-data.md §2.3 (D)", "cracking pressure", hi=5e7)
+    relief_pressure: float = _pos(230e5, "Pa", "docs/sources.md#relief-valve (D)", "cracking pressure", hi=5e7)
     relief_gain: float = _pos(4.5e-11, "m^3/(s Pa)", "D: full pump flow at 100 bar over cracking", "", hi=1e-6)
 
     @property
@@ -272,15 +318,15 @@ class Pump:
 class SupplyLine:
     """Pressure line from the pump to the ten valves, paper (4.3): K_cz = V / B."""
 
-    volume: float = _pos(0.5e-3, "m^3", "hydraulics-data.md §2.3: 0.5 l hose (D L)", "", hi=0.1)
-    bulk_modulus: float = _pos(0.7e9, "Pa", "hydraulics-data.md §3.3: 0.7 GPa hose-dominated (D)", "", hi=3e9)
+    volume: float = _pos(0.5e-3, "m^3", "docs/sources.md#supply-line: 0.5 l hose (D L)", "", hi=0.1)
+    bulk_modulus: float = _pos(0.7e9, "Pa", "docs/sources.md#bulk-modulus: 0.7 GPa hose-dominated (D)", "", hi=3e9)
 
 
 @dataclasses.dataclass(frozen=True)
 class Amplifier:
     """Servo amplifier of the position loop (paper Fig. 10): i_d = sat(i_bias + K_p e + K_ff v_ref, +-i_N)."""
 
-    drive: str = _f("current", "-", "makers require current feedback (hydraulics-data.md §1.5)",
+    drive: str = _f("current", "-", "makers require current feedback (docs/sources.md#current-controlled-amplifier)",
                     "'current' (current-controlled) or 'voltage' (paper's (2.1), U = R i_d)",
                     choices=("current", "voltage"))
     loop_gain: float = _pos(15.0, "1/s", "D: 25 1/s excites a growing 10 Hz arm mode (shoulder + elbow with payload)",
@@ -422,7 +468,8 @@ def to_toml(params=None):
     """TOML text of every parameter, one commented line each (unit and source), loadable by :func:`load_params`."""
     params = params or HydraulicParams()
     out = ["# exo_mj hydraulic parameters (SI units). Generated by `exo-mj params --toml`; every key is optional:",
-           "# a missing key keeps its built-in default. Sources: shared/reference/hydraulics-data.md sections."]
+           "# a missing key keeps its built-in default. Sources and derivations: docs/sources.md (tags V/R/D "
+           "explained there)."]
 
     def block(header, obj):
         out.append(f"\n[{header}]")
