@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from exo_mj import compare
+from exo_mj import paper
 from exo_mj import constants as C
+from exo_mj.paper import metrics, runs as paper_runs
 from exo_mj.runio import load_run, save_timeseries
 
 T_END = 3.0
@@ -79,7 +80,7 @@ def synthetic(tmp_path):
     return tmp_path, runs
 
 
-def _reviewer_stats(t, f, skip=compare.LOAD_SKIP_S):
+def _reviewer_stats(t, f, skip=metrics.LOAD_SKIP_S):
     m = t >= skip
     return f[m].mean(), np.abs(f[m]).max(), np.sqrt(np.mean(f[m] ** 2))
 
@@ -87,7 +88,7 @@ def _reviewer_stats(t, f, skip=compare.LOAD_SKIP_S):
 def test_signal_stats_of_a_known_sine():
     t = np.linspace(0.0, 2.0, 20001)
     f = 300.0 + 1000.0 * np.sin(2 * math.pi * 2.0 * t)
-    s = compare.signal_stats(t, f, t_min=0.0)
+    s = metrics.signal_stats(t, f, t_min=0.0)
     assert s["mean_N"] == pytest.approx(300.0, abs=0.1)
     assert s["peak_N"] == pytest.approx(1300.0, rel=1e-6)
     assert s["rms_N"] == pytest.approx(math.sqrt(300.0 ** 2 + 1000.0 ** 2 / 2), rel=1e-4)
@@ -95,8 +96,8 @@ def test_signal_stats_of_a_known_sine():
 
 def test_tables_and_report_from_synthetic_runs(synthetic):
     out, runs = synthetic
-    recs = {n: compare.record_for(n, runs / n) for n in ("paper_standup", "standup")}
-    comp = compare.build_report(out, recs)
+    recs = {n: paper.record_for(n, runs / n) for n in ("paper_standup", "standup")}
+    comp = paper.build_report(out, recs)
 
     # exact JSON keys
     assert set(comp["modes"]) == {"standup", "walk"}
@@ -162,11 +163,11 @@ def test_integrator_agreement_of_identical_and_perturbed_runs(synthetic):
     _, runs = synthetic
     a = load_run(runs / "paper_standup")
     b = load_run(runs / "paper_standup")
-    ia = compare.integrator_agreement(a, b)
+    ia = metrics.integrator_agreement(a, b)
     assert ia["max_normalised"] == 0.0 and ia["ok"]
     c = "left_knee_cyl"
     b.channels[f"{c}.p_a"] = b.channels[f"{c}.p_a"] + 1e5  # 1 bar on a 59 bar pressure range (50..109 bar)
-    ia = compare.integrator_agreement(a, b)
+    ia = metrics.integrator_agreement(a, b)
     assert ia["quantities"]["pressure"]["normalised"] == pytest.approx(1e5 / 59e5)
     assert ia["quantities"]["pressure"]["worst_channel"] == f"{c}.p_a"
     assert not ia["ok"]
@@ -175,19 +176,39 @@ def test_integrator_agreement_of_identical_and_perturbed_runs(synthetic):
 def test_production_integrator_and_merson_agree_on_a_short_paper_standup(tmp_path):
     """The one real check (a few seconds): 0.5 s of paper_standup, the default ROS34PW2 at 250 us and RK4 at 20 us
     each against RK-Merson (rtol 1e-7), within 0.5 % normalised."""
-    from exo_mj import runner
-    from exo_mj import scenario as scn
-
-    src = compare.REPO / "scenarios" / "paper_standup.toml"
+    src = paper_runs.REPO / "scenarios" / "paper_standup.toml"
     runs = {}
     for integ, h in (("rosw", 2.5e-4), ("rk4", 2e-5), ("merson", 2.5e-4)):
-        sc = scn.load(src, ["duration=0.5", f"sim.integrator=\"{integ}\"", f"sim.hydraulic_substep={h}"])
-        sc["_source"] = str(src)
-        summary, out, code = runner.run_scenario(sc, tmp_path / integ, force=True, video=False, progress=False)
-        assert code == 0 and summary["status"] == "ok"
-        runs[integ] = load_run(out)
+        sets = ["duration=0.5", f"sim.integrator=\"{integ}\"", f"sim.hydraulic_substep={h}"]
+        summary = paper_runs.simulate_scenario(src, sets, tmp_path / integ, progress=False)
+        assert summary["status"] == "ok"
+        runs[integ] = load_run(tmp_path / integ)
     for integ in ("rosw", "rk4"):
-        ia = compare.integrator_agreement(runs[integ], runs["merson"])
-        assert ia["max_normalised"] < compare.INTEGRATOR_LIMIT, (integ, ia)
+        ia = metrics.integrator_agreement(runs[integ], runs["merson"])
+        assert ia["max_normalised"] < metrics.INTEGRATOR_LIMIT, (integ, ia)
         assert ia["efficiency_relative_diff"] < 0.01, integ
     
+
+def test_run_set_and_fingerprint_scope():
+    """15 simulations in all; the report's own code (exo_mj/paper, compare.py, cli.py) is not fingerprinted."""
+    assert paper_runs.run_count() == 15
+    assert paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "paper" / "metrics.py")
+    assert paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "compare.py")
+    assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "runner.py")
+    assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "hydraulics" / "model.py")
+    assert metrics.PAPER_STANDUP_LOAD_N is C.TABLE3_FORCE
+
+
+def test_cli_import_path_still_works():
+    from exo_mj import cli, compare
+
+    assert compare.paper_report is paper.paper_report and compare.headline is paper.headline
+    assert "paper" in cli.build_parser().format_help()
+
+
+def test_integrator_agreement_refuses_runs_without_cylinders(synthetic):
+    _, runs = synthetic
+    a = load_run(runs / "paper_standup")
+    a.cylinders = []
+    with pytest.raises(AssertionError):
+        metrics.integrator_agreement(a, load_run(runs / "paper_standup"))
