@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
 
-.PHONY: demo test venv bench clean
+.PHONY: demo test venv bench golden clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -17,10 +17,11 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	mkdir -p renders
-	$(BIN)/exo-mj run scenarios/standup.toml --out runs/demo-standup --force
-	cp runs/demo-standup/video.mp4 renders/standup.mp4
-	@echo "video: renders/standup.mp4"
+	@mkdir -p renders
+	@t0=$$(date +%s); \
+	$(BIN)/exo-mj run scenarios/standup.toml --out runs/demo-standup --force && \
+	cp runs/demo-standup/video.mp4 renders/standup.mp4 && \
+	echo "video: renders/standup.mp4 (make demo: run, plots and video in $$(( $$(date +%s) - t0 )) s)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -28,6 +29,10 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_hydraulics.py
 	$(BIN)/python benchmarks/bench_coupled.py --json
+
+# regenerate the golden traces of tests/test_golden.py: only when a change of results is intended
+golden: $(STAMP)
+	$(BIN)/python tests/golden/generate.py
 
 clean:
 	rm -rf $(VENV) runs

@@ -17,28 +17,28 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
-from exo_mj import body, motion, runner  # noqa: E402
+from exo_mj import body, motion  # noqa: E402
+from exo_mj.modes.body_runs import build_body_simulation, simulate_body  # noqa: E402
 from exo_mj import scenario as scn  # noqa: E402
 
 
 def coupled(sc):
-    rec, hs, info, err = runner.simulate_body(sc)
+    rec, hs, info, err = simulate_body(sc)
     assert err is None, err
-    return sc[""]["duration"] / info["loop_wall_time_s"], info
+    return sc.duration / info["loop_wall_time_s"], info
 
 
 def mujoco_only(sc):
-    spec = body.load_spec(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
-                          heel_support_m=sc["body"]["heel_support"])
+    spec = body.load_spec(scn.resolve_path(sc.body.model), payload_kg=sc.body.payload,
+                          heel_support_m=sc.body.heel_support)
     for act in spec.actuators:
         act.set_to_position(kp=2.0e5, kv=2.0e3)  # stiff position servo on the cylinder length (N/m, N s/m)
     model = body.compile_fused(spec)  # the same fused model as the coupled run
-    dt = sc["sim"]["body_timestep"]
+    dt = sc.sim.body_timestep
     model.opt.timestep = dt
     data = mujoco.MjData(model)
-    T = sc[""]["duration"]
-    ref = motion.standup(model, dt, T + dt, period=sc["motion"]["period"], arm_raise=sc["motion"]["arm_raise"],
-                         elbow_flex=sc["motion"]["elbow_flex"])
+    T = sc.duration
+    ref = motion.GAITS[sc.mode](model, sc.motion, dt, T + dt)  # the reference `exo-mj run` uses
     data.qpos[:] = ref.qpos[0]
     mujoco.mj_forward(model, data)
     n = int(round(T / dt))
@@ -52,11 +52,11 @@ def mujoco_only(sc):
 def breakdown(sc, n=2000):
     """Where one body step's time goes: each part timed alone, n times, at the same state 0.5 s into the stand-up
     (state restored between parts); 'glue' is the whole step minus the parts. Microseconds per body step."""
-    model, _, sim = runner.build_body_simulation(sc)  # exactly as `exo-mj run` builds it
-    s = sc["sim"]
-    dt = s["body_timestep"]
+    model, _, sim = build_body_simulation(sc)  # exactly as `exo-mj run` builds it
+    s = sc.sim
+    dt = s.body_timestep
     sim.prepare()
-    sim.settle(s["settle_time"])
+    sim.settle(s.settle_time)
     for _ in range(1000):
         sim.step()
     d, hs = sim.data, sim.hs
@@ -78,9 +78,9 @@ def breakdown(sc, n=2000):
     out = {"MuJoCo mj_forward": per_call(lambda: mujoco.mj_forward(model, d)),
            "MuJoCo mj_forwardSkip (new force) + mj_implicit": per_call(
                lambda: (mujoco.mj_forwardSkip(model, d, mujoco.mjtStage.mjSTAGE_VEL, 0), mujoco.mj_implicit(model, d))),
-           "mobility refresh (per step, 1 in mobility_interval)": per_call(sim._refresh_mobility) / s["mobility_interval"],
+           "mobility refresh (per step, 1 in mobility_interval)": per_call(sim._refresh_mobility) / s.mobility_interval,
            "hydraulics (compiled sub-steps, Jacobian refreshes included)": per_call(
-               lambda: hs.step(dt, s["hydraulic_substep"], s["integrator"]))}
+               lambda: hs.step(dt, s.hydraulic_substep, s.integrator))}
     restore()
     t0 = time.perf_counter()
     for _ in range(n):
@@ -98,7 +98,6 @@ def main():
     ap.add_argument("--repeats", type=int, default=3, help="coupled / MuJoCo-only pairs, alternating")
     args = ap.parse_args()
     sc = scn.load("scenarios/standup.toml")
-    sc["_source"] = "scenarios/standup.toml"
     coupled(sc)  # warm-up: numba cache, MuJoCo
     pairs = []
     for _ in range(args.repeats):  # alternate, so the VM's load drifts hit both alike
@@ -109,8 +108,8 @@ def main():
     out = {"realtime_factor": rtf, "mujoco_only_realtime_factor": rtf_mj, "ratio_to_mujoco_only": rtf / rtf_mj,
            "realtime_factor_all_runs": [p[0] for p in pairs], "mujoco_only_all_runs": [p[1] for p in pairs],
            "ratio_per_pair": [p[0] / p[1] for p in pairs],
-           "body_timestep_s": sc["sim"]["body_timestep"], "hydraulic_substep_s": sc["sim"]["hydraulic_substep"],
-           "hydraulic_integrator": sc["sim"]["integrator"], "setup_wall_time_s": info["setup_wall_time_s"]}
+           "body_timestep_s": sc.sim.body_timestep, "hydraulic_substep_s": sc.sim.hydraulic_substep,
+           "hydraulic_integrator": sc.sim.integrator, "setup_wall_time_s": info["setup_wall_time_s"]}
     if args.profile:
         out["breakdown_us_per_body_step"] = breakdown(sc)
     print(json.dumps(out, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))

@@ -3,33 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from exo_mj import atomic
 from exo_mj.hydraulics import experiments as E
 from exo_mj.units import BAR, LPM
 
-# hydraulics-data.md §1.5: catalogue-class reference curve of the default valve, % of final spool position.
+# catalogue-class reference curve of the default valve, % of final spool position
+# (docs/sources.md#step-response-reference)
 REFERENCE_STEP_MS = (0.5, 1, 2, 3, 4, 5, 6, 8, 10, 12, 15)
 REFERENCE_STEP_PCT = {70: (6.5, 23.4, 43.7, 59.1, 70.0, 78.0, 83.8, 91.1, 95.0, 97.0, 98.4),
                       140: (9.2, 32.4, 56.4, 72.7, 82.5, 88.8, 92.7, 96.8, 98.4, 99.1, 99.4),
                       210: (11.3, 39.1, 64.5, 80.3, 88.5, 93.4, 96.1, 98.5, 99.2, 99.5, 99.6)}
-
-
-def _atomic_write_text(path, text):
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _savefig(fig, path):
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
 
 
 def _plt():
@@ -44,7 +31,7 @@ def _plt():
 def valve_step_report(out_dir, supply_pressures_bar=(70, 140, 210), params=None):
     """Run the valve step at each pressure; write valve_step.json and valve_step.png. Returns the JSON dict."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic.make_dir(out_dir)
     results = [E.valve_step(p * BAR, params=params) for p in supply_pressures_bar]
     q_rated, _ = E.rated_flow(params=params)
     data = {"supply_pressures_Pa": [r["supply_pressure_Pa"] for r in results],
@@ -59,15 +46,15 @@ def valve_step_report(out_dir, supply_pressures_bar=(70, 140, 210), params=None)
         ref = REFERENCE_STEP_PCT.get(int(round(r["supply_pressure_Pa"] / BAR)))
         if ref:
             ax.plot(REFERENCE_STEP_MS, ref, "o", color=line.get_color(), mfc="none",
-                    label=f"reference §1.5, {r['supply_pressure_Pa'] / BAR:.0f} bar")
+                    label=f"reference (docs/sources.md#step-response-reference), {r['supply_pressure_Pa'] / BAR:.0f} bar")
     ax.set_xlabel("time after current step [ms]")
     ax.set_ylabel("spool displacement [% of final]")
     ax.set_title("Servo-valve spool step response (paper Fig. 12)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    _savefig(fig, out_dir / "valve_step.png")
+    atomic.savefig(fig, out_dir / "valve_step.png", dpi=110)
     plt.close(fig)
-    _atomic_write_text(out_dir / "valve_step.json", json.dumps(data, indent=2))
+    atomic.write_text(out_dir / "valve_step.json", json.dumps(data, indent=2))
     return data
 
 
@@ -81,7 +68,7 @@ def format_valve_step(data):
 
 def valve_freq_report(out_dir, supply_pressure_bar=210.0, params=None):
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic.make_dir(out_dir)
     freqs = np.array([5, 10, 20, 35, 50, 65, 80, 100, 130, 160, 200, 250, 300, 400])
     amp, ph = E.valve_frequency_response(supply_pressure_bar * BAR, freqs, params=params)
     f3, f90 = E.bode_corners(freqs, amp, ph)
@@ -102,15 +89,15 @@ def valve_freq_report(out_dir, supply_pressure_bar=210.0, params=None):
     a2.set_xlabel("frequency [Hz]")
     for a in (a1, a2):
         a.grid(alpha=0.3, which="both")
-    _savefig(fig, out_dir / "valve_freq.png")
+    atomic.savefig(fig, out_dir / "valve_freq.png", dpi=110)
     plt.close(fig)
-    _atomic_write_text(out_dir / "valve_freq.json", json.dumps(data, indent=2))
+    atomic.write_text(out_dir / "valve_freq.json", json.dumps(data, indent=2))
     return data
 
 
 def pump_step_report(out_dir, setpoint_bar=210.0, load_flow_lpm=15.0, params=None):
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic.make_dir(out_dir)
     r = E.pump_step(setpoint_bar * BAR, load_flow_lpm * LPM, params=params)
     data = {k: r[k] for k in ("setpoint_Pa", "load_flow_m3s", "dip_Pa", "recovery_time_s", "steady_state_error_Pa",
                               "final_pressure_Pa", "pre_step_pressure_Pa")}
@@ -127,7 +114,7 @@ def pump_step_report(out_dir, setpoint_bar=210.0, load_flow_lpm=15.0, params=Non
     a2.set_xlabel("time [ms]")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-    _savefig(fig, out_dir / "pump_step.png")
+    atomic.savefig(fig, out_dir / "pump_step.png", dpi=110)
     plt.close(fig)
-    _atomic_write_text(out_dir / "pump_step.json", json.dumps(data, indent=2))
+    atomic.write_text(out_dir / "pump_step.json", json.dumps(data, indent=2))
     return data

@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 
 from exo_mj import constants as C
+from exo_mj.errors import InputError
 
 MODEL_DIR = pathlib.Path(__file__).resolve().parent.parent / "models"
 SCENE_PATH = MODEL_DIR / "scene.xml"
-EXO_PATH = MODEL_DIR / "exo.xml"
 
 PAYLOAD_GEOMS = ("left_payload", "right_payload")  # each carries half the payload
 FOOT_SITES = ("left_foot_sole", "right_foot_sole")
@@ -43,7 +43,11 @@ def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0
         The paper's squat puts the centre of mass 0.32 m behind the ankles; a 0.35 m extension carries it the
         way the paper's analysis assumes (feet as the base), without a seat or a hand-hold.
     """
-    spec = mujoco.MjSpec.from_file(str(path or SCENE_PATH))
+    spec = _mujoco_call(path, mujoco.MjSpec.from_file, str(path or SCENE_PATH))
+    needed = (PAYLOAD_GEOMS if payload_kg is not None else ()) + (FOOT_GEOMS if heel_support_m else ())
+    missing = [name for name in needed if spec.geom(name) is None]
+    if missing:
+        raise InputError(path or SCENE_PATH, "<mjcf>", f"not an exo_mj model: no geom {', '.join(missing)}")
     if payload_kg is not None:
         if payload_kg < 0:
             raise ValueError(f"payload_kg must be >= 0, got {payload_kg}")
@@ -105,19 +109,42 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
     """
     kw = dict(payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m)
     if fuse_static:
-        return compile_fused(load_spec(path, **kw))
+        return compile_fused(load_spec(path, **kw), path)
     if payload_kg is None and not free_root and not heel_support_m:
-        return mujoco.MjModel.from_xml_path(str(path or SCENE_PATH))
-    return load_spec(path, **kw).compile()
+        return _mujoco_call(path, mujoco.MjModel.from_xml_path, str(path or SCENE_PATH))
+    spec = load_spec(path, **kw)
+    return _mujoco_call(path, spec.compile)
 
 
-def compile_fused(spec):
+def require_exoskeleton(model, path):
+    """InputError unless ``model`` has what the coupling needs: the 10 cylinder tendons and actuators (in drive
+    order, :data:`exo_mj.constants.CYLINDERS`), the actuated joints and the planar root joints."""
+    lookups = ((mujoco.mjtObj.mjOBJ_TENDON, C.CYLINDERS, "tendon"), (mujoco.mjtObj.mjOBJ_ACTUATOR, C.CYLINDERS,
+               "actuator"), (mujoco.mjtObj.mjOBJ_JOINT, C.JOINTS + C.ROOT_JOINTS, "joint"))
+    for obj, names, what in lookups:
+        missing = [n for n in names if mujoco.mj_name2id(model, obj, n) < 0]
+        if missing:
+            raise InputError(path, "<mjcf>", f"not an exo_mj model: no {what} {', '.join(missing)} (see "
+                             "models/README.md for what the coupling needs)")
+
+
+def _mujoco_call(path, fn, *args):
+    """``fn(*args)``; MuJoCo's parse and compile errors (ValueError) become one InputError line naming the file."""
+    try:
+        return fn(*args)
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(path or SCENE_PATH, "<mjcf>", f"MuJoCo cannot load the model: {first}") from None
+
+
+def compile_fused(spec, path=None):
     """Compile ``spec`` with its bodies without joints fused into their parents (see :func:`load_model`), with the
-    unfused model's ``body_invweight0`` (contact regularisation) copied over, so the dynamics stay the same."""
-    reference = spec.compile()
+    unfused model's ``body_invweight0`` (contact regularisation) copied over, so the dynamics stay the same.
+    ``path``: the MJCF file, named by errors."""
+    reference = _mujoco_call(path, spec.compile)
     spec.compiler.fusestatic = True
     try:
-        model = spec.compile()
+        model = _mujoco_call(path, spec.compile)
     finally:
         spec.compiler.fusestatic = False
     for b in range(model.nbody):

@@ -12,6 +12,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from exo_mj.errors import InputError  # noqa: E402
+from exo_mj.units import BAR  # noqa: E402
 
 
 class _Parser(argparse.ArgumentParser):
@@ -80,8 +81,8 @@ def _cmd_pump_step(args):
     if not 0.0 < args.load_flow <= 25.0:
         raise InputError("command line", "--load-flow", "allowed (0, 25] l/min (pump maximum 27 l/min)")
     d = benches.pump_step_report(args.out, args.setpoint, args.load_flow, params=_load_params_arg(args))
-    print(f"dip {d['dip_Pa'] / 1e5:.2f} bar, recovery {d['recovery_time_s'] * 1e3:.1f} ms, steady-state error "
-          f"{d['steady_state_error_Pa'] / 1e5:+.2f} bar; wrote {Path(args.out) / 'pump_step.png'}")
+    print(f"dip {d['dip_Pa'] / BAR:.2f} bar, recovery {d['recovery_time_s'] * 1e3:.1f} ms, steady-state error "
+          f"{d['steady_state_error_Pa'] / BAR:+.2f} bar; wrote {Path(args.out) / 'pump_step.png'}")
     return 0
 
 
@@ -120,13 +121,32 @@ def _cmd_plot(args):
 
 
 def _cmd_paper(args):
-    from exo_mj import compare
+    from exo_mj import paper
 
-    comp = compare.paper_report(args.out, reuse=args.runs, progress=True)
-    print(compare.headline(comp))
+    comp = paper.paper_report(args.out, reuse=args.runs, progress=True)
+    print(paper.headline(comp))
     print(f"report: {Path(args.out) / 'report.md'} and {Path(args.out) / 'report.html'}; numbers in "
           f"{Path(args.out) / 'comparison.json'} ({comp['wall_time_s']:.0f} s)")
     return 0
+
+
+def _cmd_sweep(args):
+    from exo_mj.study import sweep
+
+    code, counts = sweep.sweep(args.study, args.out, workers=args.workers, scheduler=args.scheduler,
+                               resume=args.resume, force=args.force, video=args.video)
+    print(f"{sum(counts.values())} points: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+          + f"; results: {Path(args.out) / 'results.csv'}")
+    return code
+
+
+def _cmd_optimize(args):
+    from exo_mj.study import optimize
+
+    code, best = optimize.optimize(args.study, args.out, args.trials, workers=args.workers,
+                                   scheduler=args.scheduler)
+    print(best)
+    return code
 
 
 def _progress_printer(label):
@@ -200,6 +220,26 @@ def build_parser():
     s.add_argument("--out", required=True, help="report directory (runs go to OUT/runs)")
     s.add_argument("--runs", action="store_true", help="reuse the runs already in OUT/runs")
     s.set_defaults(func=_cmd_paper)
+
+    s = sub.add_parser("sweep", help="run every point of a study (docs/design-study.md) in parallel")
+    s.add_argument("study", help="study TOML")
+    s.add_argument("--out", required=True, help="study directory (results.csv, points/, runs/)")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    s.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster (tcp://host:8786)")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="finish the study in --out (finished points are kept)")
+    g.add_argument("--force", action="store_true", help="start the study in --out over")
+    s.add_argument("--video", action="store_true", help="render a video of each point")
+    s.set_defaults(func=_cmd_sweep)
+
+    s = sub.add_parser("optimize", help="optimise a study's variables with Optuna (docs/design-study.md)")
+    s.add_argument("study", help="study TOML with an [optimize] table")
+    s.add_argument("--out", required=True, help="study directory (journal, trials.csv, pareto.png, best.toml); "
+                   "an existing one is resumed")
+    s.add_argument("--trials", type=int, required=True, help="finished trials wanted in all (resumed ones count)")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    s.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster (tcp://host:8786)")
+    s.set_defaults(func=_cmd_optimize)
     return p
 
 
@@ -216,6 +256,10 @@ def main(argv=None):
     except BrokenPipeError:  # output piped into `head` and the like
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:
+        # the file system refused (a full disk, a read-only location, a path through a file): one line
+        sys.stderr.write(f"error: {exc.filename or 'file system'}: <file>: {exc.strerror or exc}\n")
+        return 2
 
 
 if __name__ == "__main__":

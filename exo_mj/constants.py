@@ -34,7 +34,7 @@ JOINTS = tuple(CYLINDER_JOINT[c] for c in CYLINDERS)
 #: Planar root joints of the default model (world x forward, z up, pitch about y).
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 
-#: Cylinder sizes in m (hydraulic parameters, fixed; exo_mj.hydraulics.params uses the same defaults).
+#: Cylinder sizes in m: the one place of these numbers (exo_mj.hydraulics.params takes its defaults from here).
 #: bore = piston diameter, rod = rod diameter, dead_length = pin-to-pin length minus stroke at full retraction.
 CYLINDER_GEOMETRY = {
     "knee": dict(bore=0.025, rod=0.012, stroke=0.22, dead_length=0.10),

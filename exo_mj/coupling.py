@@ -9,7 +9,7 @@ Each body step of length dt:
    dynamics (``mobility_method="fd"``, and the fallback for elliptic cones or other solvers), and the tendon
    accelerations a_0 at the force applied now; inside the hydraulic sub-steps the rods are then local states with
    L'' = a_0 + A (F - F_0), so the stiff oil springs are integrated with the hydraulics, not by the body step
-   (numerics-and-speed.md §3.6). ``explicit`` coupling holds the rod velocity over the step instead; it is stable
+   (docs/sources.md#coupling-stability). ``explicit`` coupling holds the rod velocity over the step instead; it is stable
    only for omega_h dt << 1.
 3. advance all hydraulic states through their sub-steps in one compiled call;
 4. apply the impulse-averaged cylinder forces through the tendon actuators and integrate (``mj_forwardSkip`` +

@@ -37,14 +37,22 @@ class SimulationDiverged(RuntimeError):
 
 
 def read_toml(path, what="file"):
-    """Parse a TOML file; a missing file or bad syntax is an InputError naming the file."""
+    """Parse a TOML file; a missing or unreadable file, text that is not UTF-8 or bad syntax is an InputError
+    naming the file."""
     import tomllib
     from pathlib import Path
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(path, "<file>", f"{what} not found")
+        raise InputError(path, "<file>", f"{what} not found" + (" (it is a directory)" if path.is_dir() else ""))
     try:
-        return tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(path, "<file>", f"{what} cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "<file>", f"{what} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                         "TOML files must be UTF-8") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, "<toml>", f"not valid TOML: {exc}") from None

@@ -2,7 +2,7 @@
 
 * stand-up (the paper's mode 1): from the ``squat`` keyframe to standing and back, sinusoidal in time (one period =
   rise + knee-bend), arms raising at the same time; the feet stay where they are.
-* walking: the gait table of hydraulics-data.md §6.2 as a periodic cubic spline, the right leg shifted by half a
+* walking: the gait table of docs/sources.md#walking-key-points as a periodic cubic spline, the right leg shifted by half a
   cycle, arms swinging in opposite phase to the legs; the pelvis moves so that the stance foot does not slide.
 
 Every reference is sampled on the body's time grid into a :class:`Reference` (qpos path and cylinder lengths).
@@ -20,7 +20,7 @@ from scipy.interpolate import CubicSpline
 from exo_mj import body
 from exo_mj import constants as C
 
-# hydraulics-data.md §6.2, level walking key points (% gait cycle -> degrees); hip flexion +, knee flexion +,
+# docs/sources.md#walking-key-points, level walking key points (% gait cycle -> degrees); hip flexion +, knee flexion +,
 # ankle dorsiflexion +.
 GAIT_PCT = np.array([0, 5, 12, 20, 30, 40, 50, 60, 62, 70, 73, 80, 87, 95, 100], float)
 GAIT_DEG = {
@@ -66,17 +66,6 @@ def _sole_corners(model, data, foot):
     size = model.geom_size[g]
     corners = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)]) * size
     return data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
-
-
-def _lowest_sole_point(model, data):
-    """(foot index, corner index, world z) of the lowest bottom corner of the two foot boxes."""
-    best = (-1, -1, np.inf)
-    for f in range(2):
-        z = _sole_corners(model, data, f)[:, 2]
-        k = int(np.argmin(z))
-        if z[k] < best[2] - 1e-9:
-            best = (f, k, z[k])
-    return best
 
 
 def _foot_pose(model, data, foot):
@@ -189,7 +178,8 @@ def standup(model, dt, duration, period=3.0, arm_raise=1.2, elbow_flex=0.5, keyf
 
 
 def gait_splines():
-    """Periodic cubic splines of the §6.2 table: phase (0..1) -> angle (rad), per joint type."""
+    """Periodic cubic splines of the walking table (docs/sources.md#walking-key-points): phase (0..1) -> angle
+    (rad), per joint type."""
     return {j: CubicSpline(GAIT_PCT / 100.0, np.radians(v), bc_type="periodic") for j, v in GAIT_DEG.items()}
 
 
@@ -260,7 +250,7 @@ def _rot(theta, v):
     return np.stack([v[..., 0] * c + v[..., 1] * s, -v[..., 0] * s + v[..., 1] * c], axis=-1)
 
 
-# gait events of the reference (fractions of the cycle, hydraulics-data.md §6.1: stance 0-60 %, double support
+# gait events of the reference (fractions of the cycle, docs/sources.md#gait-events: stance 0-60 %, double support
 # 0-12 % and 50-62 %): heel strike at 0, the foot is flat from FOOT_FLAT to 50 %, rolls over the toe until toe-off.
 FOOT_FLAT = 0.12
 TOE_OFF = 0.62
@@ -271,7 +261,7 @@ PITCH_WEIGHT = 1.0  # 1/rad, weight of the pitch regularisation
 class WalkSolution:
     """The solved half-cycle of the walk (left heel strike at phase 0; the right leg is the same half a cycle later).
 
-    pitch(phase): pelvis pitch (rad), period 0.5; ankle_offset(phase): added to the §6.2 ankle (rad), period 1, per
+    pitch(phase): pelvis pitch (rad), period 0.5; ankle_offset(phase): added to the walking-table ankle (rad), period 1, per
     leg at its own phase; residual: the least-squares residual of the contact conditions at the solution.
     """
 
@@ -308,7 +298,7 @@ def walk_angles(model, phase, pitch_fn, ankle_fn, arm_swing=0.3, elbow=0.35, bas
 
 def solve_walk(model, stride_time=1.6, n=120, n_pitch=10, n_ankle=20, pitch_nominal=0.2, zmp_margin=0.03,
                arm_swing=0.3, elbow=0.35):
-    """Pelvis pitch and stance-ankle corrections that make the §6.2 gait kinematically consistent.
+    """Pelvis pitch and stance-ankle corrections that make the walking-table gait kinematically consistent.
 
     Conditions over the half cycle (left heel strike at 0, the right leg half a cycle later):
     double support (0..FOOT_FLAT): the left heel and the right toe on one level, their distance constant (no slide);
@@ -386,14 +376,17 @@ def solve_walk(model, stride_time=1.6, n=120, n_pitch=10, n_ankle=20, pitch_nomi
 
 
 def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, solution=None):
-    """Level walking from the gait table (hydraulics-data.md §6.2), kinematically consistent with a flat floor.
+    """Level walking from the gait table (docs/sources.md#walking-key-points), kinematically consistent with a flat floor.
 
-    Hip and knee angles are the §6.2 periodic splines, the right leg half a cycle behind the left; the ankles are the
-    §6.2 spline plus the stance corrections of :func:`solve_walk` (which also gives the pelvis pitch). The pelvis
+    Hip and knee angles are the walking-table periodic splines, the right leg half a cycle behind the left; the ankles are the
+    walking table spline plus the stance corrections of :func:`solve_walk` (which also gives the pelvis pitch). The pelvis
     height puts the lowest sole corner on the floor, its x keeps the heel of the leading foot (the carrying contact
     from its heel strike to the other heel strike) in place: the contacts do not slide.
     """
-    sol = solve_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow) if solution is None else solution
+    from exo_mj import solve_cache  # on-disk cache of solve_walk, bit-identical to a fresh solve
+
+    sol = solve_cache.walk_solution(model, stride_time, arm_swing=arm_swing, elbow=elbow) if solution is None \
+        else solution
     pl = _Planar(model)
     t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
     ax, az, ap = _root_adr(model)
@@ -417,4 +410,34 @@ def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, soluti
         q[a:a + chunk] = qc
     lengths = body.joint_reference_to_lengths(model, q)
     return Reference(t, q, lengths, f"level walking, stride {stride_time} s, step {step:.3f} m, gait table "
-                     f"hydraulics-data.md §6.2 (hip, knee; ankle + stance corrections), solved pelvis pitch")
+                     f"docs/sources.md#walking-key-points (hip, knee; ankle + stance corrections), solved pelvis pitch")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the gait registry: each entry is a body-driven scenario mode (``mode = "<name>"``, exo_mj.modes.MODES)
+# ---------------------------------------------------------------------------------------------------------------
+#: name -> gait(model, motion, dt, duration) -> Reference, with ``motion`` the scenario's [motion] section
+#: (:class:`exo_mj.scenario.Motion`), dt the body timestep (s) and duration the time to cover (s).
+GAITS = {}
+
+
+def gait(name):
+    """Register the decorated function as the gait (and body-driven mode) ``name``."""
+    def add(fn):
+        GAITS[name] = fn
+        return fn
+
+    return add
+
+
+@gait("standup")
+def standup_gait(model, motion, dt, duration):
+    """The paper's mode 1 with loads from the body: squat -> standing -> squat, arms raising."""
+    return standup(model, dt, duration, period=motion.period, arm_raise=motion.arm_raise,
+                   elbow_flex=motion.elbow_flex, balance=motion.balance_ankle)
+
+
+@gait("walk")
+def walk_gait(model, motion, dt, duration):
+    """Level walking from the gait table, loads from the body and the foot contacts."""
+    return walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing)

@@ -7,7 +7,6 @@ All channels are read in SI units and converted for display only.
 """
 
 import math
-import os
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +16,7 @@ matplotlib.use("Agg")  # headless: no display on the CI / render machines
 import matplotlib.pyplot as plt  # noqa: E402  (must follow matplotlib.use)
 import numpy as np  # noqa: E402
 
+from exo_mj import atomic  # noqa: E402
 from exo_mj.runio import load_run  # noqa: E402
 from exo_mj.units import BAR, MA, MM  # noqa: E402
 
@@ -42,7 +42,7 @@ def make_plots(run_dir, out_dir=None):
     """
     run = load_run(run_dir)
     out = Path(out_dir) if out_dir is not None else run.path / "plots"
-    out.mkdir(parents=True, exist_ok=True)
+    atomic.make_dir(out, "plots directory")
     n = len(run.time)
     if n > MAX_PLOT_POINTS:
         # long runs: every k-th sample is plenty for a figure and keeps matplotlib's memory and time bounded
@@ -61,6 +61,7 @@ def make_plots(run_dir, out_dir=None):
         ("currents.png", _currents),
         ("joint_angles.png", _joint_angles),
         ("joint_torques.png", _joint_torques),
+        ("energy_flow.png", _energy_flow),
     ]
     written = []
     for name, maker in makers:
@@ -72,15 +73,23 @@ def make_plots(run_dir, out_dir=None):
     return written
 
 
+def _energy_flow(run, t):
+    """Sankey diagram of the energy ledger (exo_mj.energy_flow); None without a ledger or pump energy."""
+    from exo_mj import energy_flow
+
+    ledger = run.summary.get("energy_ledger_J")
+    if not ledger:
+        return None
+    fig = energy_flow.sankey_figure(ledger, "Where the pump energy goes")
+    return fig
+
+
 def _save(fig, path):
-    """savefig to a temp file, then os.replace, so readers never see a partial PNG."""
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    """Write the figure atomically (readers never see a partial PNG) and close it."""
     try:
-        fig.savefig(tmp, dpi=DPI)
-        os.replace(tmp, path)
+        atomic.savefig(fig, path, dpi=DPI)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from exo_mj import body  # noqa: E402
+from exo_mj import atomic, body  # noqa: E402
 from exo_mj import constants as C  # noqa: E402
 from exo_mj.errors import InputError  # noqa: E402
 from exo_mj.runio import load_run  # noqa: E402
@@ -109,10 +109,8 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     chart = _StripChart(run, width, strip_h) if strip else None
     frame = np.empty((height, width, 3), np.uint8)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Same directory so os.replace is atomic; keep the suffix so ffmpeg picks the container.
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
-    try:
+    atomic.make_dir(out.parent)
+    with atomic.replacing(out) as tmp:  # same directory, same suffix (ffmpeg picks the container by it)
         with mujoco.Renderer(model, height=view_h, width=width) as renderer:
             writer = imageio.get_writer(
                 tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1, pixelformat="yuv420p",
@@ -135,9 +133,6 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
                     writer.append_data(frame)
                     if progress is not None:
                         progress(k + 1, n_frames)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
 
 

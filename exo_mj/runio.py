@@ -12,12 +12,12 @@ Rendering and plotting read only this bundle; they never re-simulate.
 """
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from exo_mj import atomic
 from exo_mj.errors import InputError
 
 SUMMARY_FILE = "summary.json"
@@ -95,7 +95,7 @@ def load_run(run_dir):
 
 
 def save_timeseries(path, channels, units):
-    """Write a timeseries.npz atomically (to ``<path>.tmp``, then os.replace).
+    """Write a timeseries.npz atomically (:mod:`exo_mj.atomic`).
 
     Args:
         path: destination file, normally ``RUN_DIR/timeseries.npz``.
@@ -121,17 +121,8 @@ def save_timeseries(path, channels, units):
                 f"channel {name!r} has shape {arr.shape}; expected {want_ndim}-D with {n} samples (like 'time')"
             )
     arrays[UNITS_KEY] = np.array(json.dumps(dict(units)))
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        # A file object stops np.savez from appending ".npz" to the temp name.
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    # a file object stops np.savez from appending ".npz" to the temporary name
+    atomic.write_bytes_to(path, lambda f: np.savez(f, **arrays))
 
 
 def _load_summary(file):
@@ -200,7 +191,4 @@ def json_default(o):
 
 def write_json(path, obj):
     """Write ``obj`` as JSON atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=json_default, allow_nan=True))
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(obj, indent=2, default=json_default, allow_nan=True))

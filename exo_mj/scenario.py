@@ -1,114 +1,253 @@
-"""Scenario files: TOML, validated against a schema (types, units, ranges); unknown keys are errors.
+"""Scenario files: TOML, validated into a typed, frozen :class:`Scenario` (one dataclass per section).
 
-A scenario names the motion, the simulation settings, the hydraulics overrides and the outputs. Every key can be
-overridden from the command line with ``--set section.key=value`` (value in TOML syntax). The resolved scenario
-(defaults filled in, overrides applied) is saved with each run as ``scenario.toml``.
+A scenario names the mode, the motion, the simulation settings, the hydraulics settings, any hydraulic parameter
+(``[params]``, the layout of ``models/hydraulics.toml``; ``--set params.cylinder.knee.bore=0.02``) and the
+outputs. The
+dataclasses below are the schema: each field carries its unit, allowed range and documentation; unknown keys are
+errors. Every key can be overridden from the command line with ``--set section.key=value`` (value in TOML
+syntax). The resolved scenario (defaults filled in, overrides applied) is saved with each run as
+``scenario.toml``, and loading that file gives the same scenario back.
+
+The allowed modes and hydraulic integrators are the keys of their registries (:data:`exo_mj.modes.MODES`,
+:data:`exo_mj.hydraulics.integrators.INTEGRATORS`), so a new entry there is a new allowed value here.
 """
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import math
 import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from exo_mj.errors import InputError, read_toml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
-MODES = ("standup", "walk", "paper_standup", "paper_walk")
+
+def _mode_names():
+    from exo_mj.modes import MODES
+
+    return tuple(MODES)
 
 
-def _k(kind, default, unit="", lo=None, hi=None, doc="", choices=None, lo_open=True):
-    return dict(kind=kind, default=default, unit=unit, lo=lo, hi=hi, doc=doc, choices=choices, lo_open=lo_open)
+def _integrator_names():
+    from exo_mj.hydraulics.integrators import INTEGRATORS
+
+    return tuple(INTEGRATORS)
 
 
-# section -> key -> spec. kind: "float", "int", "str", "bool", "floats" (list of float).
-SCHEMA = {
-    "": {
-        "name": _k("str", "run", doc="scenario name (used in the default output directory)"),
-        "description": _k("str", "", doc="free text"),
-        "mode": _k("str", "standup", doc="what is simulated", choices=MODES),
-        "duration": _k("float", 3.0, "s", 0.0, 600.0, "simulated time after the settling phase"),
-    },
-    "body": {
-        "model": _k("str", "models/scene.xml", doc="MJCF scene (relative to the repository root)"),
-        "payload": _k("float", -1.0, "kg", -1.0, 200.0, "mass held in the hands; -1 keeps the model's default",
-                      lo_open=False),
-        "heel_support": _k("float", 0.0, "m", 0.0, 0.6, "rigid heel extension behind each foot plate (0: none)",
-                           lo_open=False),
-    },
-    "motion": {
-        "period": _k("float", 3.0, "s", 0.2, 60.0, "stand-up: one rise + knee-bend period (paper: 3 s)"),
-        "arm_raise": _k("float", 1.2, "rad", -0.5, 2.5, "stand-up: shoulder flexion at the top of the rise",
-                        lo_open=False),
-        "elbow_flex": _k("float", 0.5, "rad", 0.0, 2.2, "stand-up: elbow flexion at the top of the rise",
-                         lo_open=False),
-        "balance_ankle": _k("bool", False, doc="stand-up: dorsiflex the ankles to keep the centre of mass over "
-                            "the feet (human-like sit-to-stand) instead of the paper's pure sinusoid"),
-        "stride_time": _k("float", 1.6, "s", 0.5, 10.0, "walk: duration of one gait cycle"),
-        "arm_swing": _k("float", 0.3, "rad", 0.0, 1.0, "walk: shoulder swing amplitude", lo_open=False),
-        "leg_load_amplitude": _k("floats", [1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
-                                 "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False),
-        "arm_load_amplitude": _k("floats", [1000.0, 1000.0], "N", 0.0, 1e5,
-                                 "paper_walk: sine-law load amplitude shoulder, elbow (paper)", lo_open=False),
-        "leg_frequency": _k("float", 2.0, "Hz", 0.0, 50.0, "paper_walk: leg load and input frequency (paper: 2 Hz)"),
-        "arm_frequency": _k("float", 1.0, "Hz", 0.0, 50.0, "paper_walk: arm load and input frequency (paper: 1 Hz)"),
-        "walk_amplitude": _k("float", 0.25, "-", 0.0, 0.5, "paper_walk: rod swing amplitude as a fraction of stroke"),
-        "standup_travel": _k("float", 0.6, "-", 0.0, 0.95, "paper_standup: rod travel as a fraction of stroke"),
-        "lumped_mass": _k("floats", [], "kg", 0.0, 1e4, "paper modes: moving mass per cylinder "
-                          "(empty: from the body's tendon-space inertia at the start posture)", lo_open=False),
-    },
-    "sim": {
-        "body_timestep": _k("float", 5e-4, "s", 0.0, 0.01, "MuJoCo timestep"),
-        "hydraulic_substep": _k("float", 2.5e-4, "s", 0.0, 1e-3, "fixed sub-step of the hydraulics (rosw: 250 us "
-                                "is converged; rk4 needs about 30 us, the start-up check gives its limit)"),
-        "integrator": _k("str", "rosw", doc="hydraulic integrator: rosw = Rosenbrock-W ROS34PW2 with a block "
-                         "Jacobian (default), rk4 = classical RK4, merson = adaptive RK-Merson (the paper's)",
-                         choices=("rosw", "rk4", "merson")),
-        "jacobian_refresh": _k("float", 1.6e-2, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian "
-                               "(8 or 16 ms: the stand-up and walk agree within 1e-5 of range)"),
-        "merson_rtol": _k("float", 1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance"),
-        "fidelity": _k("str", "full", doc="hydraulic model level", choices=("full", "reduced")),
-        "coupling": _k("str", "mobility", doc="body coupling: rods as local states with MuJoCo's constrained "
-                       "tendon-space mobility, or explicit (rod velocity held over the step)",
-                       choices=("mobility", "explicit")),
-        "mobility_interval": _k("int", 4, "steps", 0, 100, "body steps between refreshes of the constrained "
-                                "mobility (1 = every step; 4 stays within 0.15 % of it)"),
-        "settle_time": _k("float", 0.3, "s", 0.0, 10.0, "unrecorded settling at the start posture", lo_open=False),
-        "record_rate": _k("float", 1000.0, "Hz", 0.0, 1e5, "time-series sampling rate"),
-        "metrics_skip": _k("float", 0.2, "s", 0.0, 100.0, "tracking metrics ignore the first seconds",
-                           lo_open=False),
-    },
-    "hydraulics": {
-        "params": _k("str", "models/hydraulics.toml", doc="parameter TOML (relative to the repository root)"),
-        "pressure_setpoint": _k("float", 210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
-                                lo_open=False),
-        "setpoint_times": _k("floats", [], "s", 0.0, 1e4, "remote regulator (paper Fig. 4b): times of the setpoint "
-                             "schedule (empty: constant pressure_setpoint)", lo_open=False),
-        "setpoint_values": _k("floats", [], "Pa", 20e5, 210e5, "setpoints at setpoint_times, 20-210 bar, "
-                              "linearly interpolated", lo_open=False),
-        "amplifier": _k("str", "current", doc="servo amplifier type", choices=("current", "voltage")),
-        "loop_gain": _k("float", 15.0, "1/s", 0.0, 1000.0, "position loop gain"),
-    },
-    "balance": {
-        "stiffness": _k("floats", [2.0e4, 2.0e4, 2.0e3], "N/m, N/m, N m/rad", 0.0, 1e8,
-                        "wearer's balance spring toward the reference pelvis path (x, z, pitch)", lo_open=False),
-        "damping": _k("floats", [2.0e3, 2.0e3, 2.0e2], "N s/m, N s/m, N m s/rad", 0.0, 1e7,
-                      "wearer's balance damper (x, z, pitch)", lo_open=False),
-    },
-    "video": {
-        "enabled": _k("bool", True, doc="render video.mp4 after the run"),
-        "camera": _k("str", "side"),
-        "fps": _k("int", 30, "1/s", 1, 240),
-        "width": _k("int", 1280, "px", 16, 3840),
-        "height": _k("int", 720, "px", 16, 2160),
-    },
-}
+def _fidelity_levels():
+    from exo_mj.hydraulics.network import FIDELITY_LEVELS
+
+    return FIDELITY_LEVELS
 
 
-def defaults():
-    return {sec: {k: copy.deepcopy(s["default"]) for k, s in keys.items()} for sec, keys in SCHEMA.items()}
+def key(default, unit="", lo=None, hi=None, doc="", choices=None, lo_open=True):
+    """A scenario key: its default, unit, range (lo, hi], or [lo, hi] with ``lo_open=False``, and choices (a tuple
+    or a function returning one, for registries)."""
+    meta = dict(unit=unit, lo=lo, hi=hi, doc=doc, choices=choices, lo_open=lo_open)
+    if isinstance(default, list):
+        return field(default=tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+class _Section:
+    """Common behaviour of the section dataclasses."""
+
+    def as_dict(self):
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True)
+class Body(_Section):
+    model: str = key("models/scene.xml", doc="MJCF scene (relative to the repository root)")
+    payload: float = key(-1.0, "kg", -1.0, 200.0, "mass held in the hands; -1 keeps the model's default",
+                         lo_open=False)
+    heel_support: float = key(0.0, "m", 0.0, 0.6, "rigid heel extension behind each foot plate (0: none)",
+                              lo_open=False)
+
+
+@dataclass(frozen=True)
+class Motion(_Section):
+    period: float = key(3.0, "s", 0.2, 60.0, "stand-up: one rise + knee-bend period (paper: 3 s)")
+    arm_raise: float = key(1.2, "rad", -0.5, 2.5, "stand-up: shoulder flexion at the top of the rise", lo_open=False)
+    elbow_flex: float = key(0.5, "rad", 0.0, 2.2, "stand-up: elbow flexion at the top of the rise", lo_open=False)
+    balance_ankle: bool = key(False, doc="stand-up: dorsiflex the ankles to keep the centre of mass over the feet "
+                              "(human-like sit-to-stand) instead of the paper's pure sinusoid")
+    stride_time: float = key(1.6, "s", 0.5, 10.0, "walk: duration of one gait cycle")
+    arm_swing: float = key(0.3, "rad", 0.0, 1.0, "walk: shoulder swing amplitude", lo_open=False)
+    leg_load_amplitude: tuple = key([1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
+                                    "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False)
+    arm_load_amplitude: tuple = key([1000.0, 1000.0], "N", 0.0, 1e5,
+                                    "paper_walk: sine-law load amplitude shoulder, elbow (paper)", lo_open=False)
+    leg_frequency: float = key(2.0, "Hz", 0.0, 50.0, "paper_walk: leg load and input frequency (paper: 2 Hz)")
+    arm_frequency: float = key(1.0, "Hz", 0.0, 50.0, "paper_walk: arm load and input frequency (paper: 1 Hz)")
+    walk_amplitude: float = key(0.25, "-", 0.0, 0.5, "paper_walk: rod swing amplitude as a fraction of stroke")
+    standup_travel: float = key(0.6, "-", 0.0, 0.95, "paper_standup: rod travel as a fraction of stroke")
+    lumped_mass: tuple = key([], "kg", 0.0, 1e4, "paper modes: moving mass per cylinder (empty: from the body's "
+                             "tendon-space inertia at the start posture)", lo_open=False)
+
+
+@dataclass(frozen=True)
+class Sim(_Section):
+    body_timestep: float = key(5e-4, "s", 0.0, 0.01, "MuJoCo timestep")
+    hydraulic_substep: float = key(2.5e-4, "s", 0.0, 1e-3, "fixed sub-step of the hydraulics (rosw: 250 us is "
+                                   "converged; rk4 needs about 30 us, the start-up check gives its limit)")
+    integrator: str = key("rosw", doc="hydraulic integrator: rosw = Rosenbrock-W ROS34PW2 with a block Jacobian "
+                          "(default), rk4 = classical RK4, merson = adaptive RK-Merson (the paper's)",
+                          choices=_integrator_names)
+    jacobian_refresh: float = key(1.6e-2, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian (8 or 16 ms: "
+                                  "the stand-up and walk agree within 1e-5 of range)")
+    merson_rtol: float = key(1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance")
+    fidelity: str = key("full", doc="hydraulic model level", choices=_fidelity_levels)
+    coupling: str = key("mobility", doc="body coupling: rods as local states with MuJoCo's constrained "
+                        "tendon-space mobility, or explicit (rod velocity held over the step)",
+                        choices=("mobility", "explicit"))
+    mobility_interval: int = key(4, "steps", 0, 100, "body steps between refreshes of the constrained mobility "
+                                 "(1 = every step; 4 stays within 0.15 % of it)")
+    settle_time: float = key(0.3, "s", 0.0, 10.0, "unrecorded settling at the start posture", lo_open=False)
+    record_rate: float = key(1000.0, "Hz", 0.0, 1e5, "time-series sampling rate")
+    metrics_skip: float = key(0.2, "s", 0.0, 100.0, "tracking metrics ignore the first seconds", lo_open=False)
+
+
+@dataclass(frozen=True)
+class Hydraulics(_Section):
+    params: str = key("models/hydraulics.toml", doc="parameter TOML (relative to the repository root)")
+    pressure_setpoint: float = key(210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
+                                   lo_open=False)
+    setpoint_times: tuple = key([], "s", 0.0, 1e4, "remote regulator (paper Fig. 4b): times of the setpoint "
+                                "schedule (empty: constant pressure_setpoint)", lo_open=False)
+    setpoint_values: tuple = key([], "Pa", 20e5, 210e5, "setpoints at setpoint_times, 20-210 bar, linearly "
+                                 "interpolated", lo_open=False)
+    amplifier: str = key("current", doc="servo amplifier type", choices=("current", "voltage"))
+    loop_gain: float = key(15.0, "1/s", 0.0, 1000.0, "position loop gain")
+
+
+@dataclass(frozen=True)
+class Balance(_Section):
+    stiffness: tuple = key([2.0e4, 2.0e4, 2.0e3], "N/m, N/m, N m/rad", 0.0, 1e8,
+                           "wearer's balance spring toward the reference pelvis path (x, z, pitch)", lo_open=False)
+    damping: tuple = key([2.0e3, 2.0e3, 2.0e2], "N s/m, N s/m, N m s/rad", 0.0, 1e7,
+                         "wearer's balance damper (x, z, pitch)", lo_open=False)
+
+
+@dataclass(frozen=True)
+class Video(_Section):
+    enabled: bool = key(True, doc="render video.mp4 after the run")
+    camera: str = key("side", doc="camera of the video", choices=("side", "front", "three_quarter"))
+    fps: int = key(30, "1/s", 1, 240)
+    width: int = key(1280, "px", 16, 3840)
+    height: int = key(720, "px", 16, 2160)
+
+
+#: Section name -> its dataclass, in file order.
+SECTIONS = {"body": Body, "motion": Motion, "sim": Sim, "hydraulics": Hydraulics, "balance": Balance,
+            "video": Video}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Top-level keys are attributes, each section a frozen dataclass attribute
+    (``sc.sim.body_timestep``); ``source`` is the file it came from (named by error messages)."""
+
+    name: str = key("run", doc="scenario name (used in the default output directory)")
+    description: str = key("", doc="free text")
+    mode: str = key("standup", doc="what is simulated", choices=_mode_names)
+    duration: float = key(3.0, "s", 0.0, 600.0, "simulated time after the settling phase")
+    body: Body = field(default_factory=Body)
+    motion: Motion = field(default_factory=Motion)
+    sim: Sim = field(default_factory=Sim)
+    hydraulics: Hydraulics = field(default_factory=Hydraulics)
+    balance: Balance = field(default_factory=Balance)
+    video: Video = field(default_factory=Video)
+    params: tuple = ()  # hydraulic parameter overrides: sorted ((dotted key, value), ...), see ParamOverrides
+    source: str = field(default="<defaults>", compare=False)
+
+    def top_level(self):
+        """The top-level keys as a dict."""
+        return {name: getattr(self, name) for name in TOP_LEVEL}
+
+    def to_dict(self):
+        """Nested plain dict in TOML layout (top-level keys, then one table per section; lists, not tuples)."""
+        out = self.top_level()
+        for name in SECTIONS:
+            out[name] = getattr(self, name).as_dict()
+        if self.params:
+            out["params"] = nest_params(self.params)
+        return out
+
+    def with_overrides(self, overrides):
+        """A new Scenario with ``section.key=value`` overrides applied and validated."""
+        return _apply_overrides(self.to_dict(), overrides, self.source)
+
+
+#: Top-level keys (everything of Scenario that is not a section, the parameter overrides or the source).
+TOP_LEVEL = tuple(f.name for f in dataclasses.fields(Scenario)
+                  if f.name not in SECTIONS and f.name not in ("params", "source"))
+
+#: Hydraulic parameters that the [hydraulics] section sets (a [params] entry for them would be overridden).
+_PARAMS_SET_BY_HYDRAULICS = {"pump.pressure_setpoint": "hydraulics.pressure_setpoint",
+                             "amplifier.drive": "hydraulics.amplifier", "amplifier.loop_gain": "hydraulics.loop_gain"}
+
+
+def flatten_params(table, prefix="params"):
+    """Nested [params] table -> sorted ((dotted key without 'params.', value), ...)."""
+    items = []
+    for k, v in table.items():
+        key = f"{prefix}.{k}"
+        if isinstance(v, dict):
+            items += flatten_params(v, key)
+        else:
+            items.append((key, v))
+    return tuple(sorted(items)) if prefix == "params" else items
+
+
+def nest_params(items):
+    """((``params.a.b``, value), ...) -> {"a": {"b": value}} (the TOML layout of the parameter file)."""
+    out = {}
+    for key, value in items:
+        parts = key.split(".")[1:]
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
+def _check_params(table, source):
+    """Validate a [params] table as the parameter file is validated (exo_mj.hydraulics.params: keys, units,
+    ranges), errors named ``params.<section>.<key>``. Returns the sorted flat overrides."""
+    from exo_mj.hydraulics.params import params_from_dict
+
+    if not isinstance(table, dict):
+        raise InputError(source, "params", "must be a table of parameter sections (as in models/hydraulics.toml)")
+    items = flatten_params(table)
+    for key, _ in items:
+        if key.removeprefix("params.") in _PARAMS_SET_BY_HYDRAULICS:
+            raise InputError(source, key, f"set by {_PARAMS_SET_BY_HYDRAULICS[key.removeprefix('params.')]} "
+                             "in the scenario; set it there")
+    try:
+        params_from_dict(table, source)
+    except InputError as exc:
+        raise InputError(source, f"params.{exc.key}", exc.message) from None
+    return tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in items)
+
+
+def _specs(cls):
+    return {f.name: dict(f.metadata, kind=f.type, default=f.default) for f in dataclasses.fields(cls)
+            if f.metadata}
+
+
+#: section -> key -> spec (kind, default, unit, lo, hi, doc, choices, lo_open); "" is the top level.
+SCHEMA = {"": _specs(Scenario), **{name: _specs(cls) for name, cls in SECTIONS.items()}}
+
+
+def choices_of(spec):
+    """The allowed values of a str key (a registry's keys where the choices are a function), or None."""
+    c = spec["choices"]
+    return c() if callable(c) else c
 
 
 def _check(source, key, spec, value):
@@ -116,17 +255,18 @@ def _check(source, key, spec, value):
     if kind == "str":
         if not isinstance(value, str):
             raise InputError(source, key, f"must be a string, got {type(value).__name__}")
-        if spec["choices"] and value not in spec["choices"]:
-            raise InputError(source, key, f"{value!r} is not allowed; one of {', '.join(spec['choices'])}")
+        allowed = choices_of(spec)
+        if allowed and value not in allowed:
+            raise InputError(source, key, f"{value!r} is not allowed; one of {', '.join(allowed)}")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
             raise InputError(source, key, f"must be true or false, got {value!r}")
         return value
-    if kind == "floats":
-        if not isinstance(value, list):
+    if kind == "tuple":
+        if not isinstance(value, (list, tuple)):
             raise InputError(source, key, f"must be a list of numbers in {spec['unit']}")
-        return [_check(source, f"{key}[{i}]", dict(spec, kind="float"), v) for i, v in enumerate(value)]
+        return tuple(_check(source, f"{key}[{i}]", dict(spec, kind="float"), v) for i, v in enumerate(value))
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(source, key, f"must be a number in {spec['unit'] or '-'}, got {type(value).__name__}")
     if kind == "int":
@@ -144,80 +284,103 @@ def _check(source, key, spec, value):
     return value
 
 
+def _section(cls, name, table, source):
+    if not isinstance(table, dict):
+        raise InputError(source, name, "must be a table")
+    specs = SCHEMA[name]
+    values = {}
+    for k, v in table.items():
+        if k not in specs:
+            raise InputError(source, f"{name}.{k}", f"unknown key; allowed: {', '.join(specs)}")
+        values[k] = _check(source, f"{name}.{k}", specs[k], v)
+    return cls(**values)
+
+
 def validate(data, source):
-    """Check a nested dict against SCHEMA and return the full scenario with defaults filled in."""
+    """Check a nested dict (TOML layout) against the schema and return the :class:`Scenario`, defaults filled in.
+
+    Raises InputError naming ``source``, the key and what is allowed."""
+    source = str(source)
     if not isinstance(data, dict):
         raise InputError(source, "<root>", "must be a table")
-    out = defaults()
-    for key, value in data.items():
-        if key in SCHEMA and key != "":
-            if not isinstance(value, dict):
-                raise InputError(source, key, "must be a table")
-            for k2, v2 in value.items():
-                if k2 not in SCHEMA[key]:
-                    raise InputError(source, f"{key}.{k2}", f"unknown key; allowed: {', '.join(SCHEMA[key])}")
-                out[key][k2] = _check(source, f"{key}.{k2}", SCHEMA[key][k2], v2)
-        elif key in SCHEMA[""]:
-            out[""][key] = _check(source, key, SCHEMA[""][key], value)
+    top, sections = {}, {}
+    for k, v in data.items():
+        if k in SECTIONS:
+            sections[k] = _section(SECTIONS[k], k, v, source)
+        elif k == "params":
+            top["params"] = _check_params(v, source)
+        elif k in SCHEMA[""]:
+            top[k] = _check(source, k, SCHEMA[""][k], v)
         else:
-            allowed = list(SCHEMA[""]) + [s for s in SCHEMA if s]
-            raise InputError(source, key, f"unknown key; allowed: {', '.join(allowed)}")
-    hy = out["hydraulics"]
-    if len(hy["setpoint_times"]) != len(hy["setpoint_values"]):
-        raise InputError(source, "hydraulics.setpoint_values", f"needs one value per setpoint_times entry "
-                         f"({len(hy['setpoint_times'])}), got {len(hy['setpoint_values'])}")
-    if any(b <= a for a, b in zip(hy["setpoint_times"], hy["setpoint_times"][1:])):
-        raise InputError(source, "hydraulics.setpoint_times", "must be strictly increasing")
-    sim = out["sim"]
-    if sim["hydraulic_substep"] > sim["body_timestep"]:
-        raise InputError(source, "sim.hydraulic_substep", f"must not exceed sim.body_timestep "
-                         f"({sim['body_timestep']:g} s)")
-    return out
+            raise InputError(source, k, f"unknown key; allowed: "
+                             f"{', '.join(list(TOP_LEVEL) + list(SECTIONS) + ['params'])}")
+    sc = Scenario(**top, **sections, source=source)
+    _check_consistency(sc)
+    return sc
+
+
+def _check_consistency(sc):
+    """Rules between keys."""
+    hy, sim = sc.hydraulics, sc.sim
+    if len(hy.setpoint_times) != len(hy.setpoint_values):
+        raise InputError(sc.source, "hydraulics.setpoint_values", f"needs one value per setpoint_times entry "
+                         f"({len(hy.setpoint_times)}), got {len(hy.setpoint_values)}")
+    if any(b <= a for a, b in zip(hy.setpoint_times, hy.setpoint_times[1:])):
+        raise InputError(sc.source, "hydraulics.setpoint_times", "must be strictly increasing")
+    if sim.hydraulic_substep > sim.body_timestep:
+        raise InputError(sc.source, "sim.hydraulic_substep", f"must not exceed sim.body_timestep "
+                         f"({sim.body_timestep:g} s)")
 
 
 def parse_override(text):
     """'section.key=value' -> (section, key, value); value parsed as TOML, else taken as a string."""
     if "=" not in text:
         raise InputError("command line", "--set", f"{text!r} is not KEY=VALUE")
-    key, raw = text.split("=", 1)
-    key = key.strip()
+    name, raw = text.split("=", 1)
+    name = name.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
-    parts = key.split(".")
+    parts = name.split(".")
     if len(parts) == 1:
         return "", parts[0], value
+    if parts[0] == "params" and len(parts) >= 3:
+        return "params", ".".join(parts[1:]), value
     if len(parts) == 2:
         return parts[0], parts[1], value
-    raise InputError("command line", key, "keys are 'key' or 'section.key'")
+    raise InputError("command line", name, "keys are 'key', 'section.key' or 'params.<section>.<key>'")
+
+
+def _apply_overrides(nested, overrides, source):
+    if not overrides:
+        return validate(nested, source)
+    for text in overrides:
+        sec, k, value = parse_override(text)
+        if sec == "params":
+            node = nested.setdefault("params", {})
+            *path, last = k.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+                if not isinstance(node, dict):
+                    raise InputError("command line", f"--set {text}", f"params.{part} is a value, not a table")
+            node[last] = value
+        elif sec:
+            if sec not in SECTIONS:
+                raise InputError("command line", f"--set {text}", f"unknown section {sec!r}; allowed: "
+                                 f"{', '.join(SECTIONS)}")
+            nested.setdefault(sec, {})[k] = value
+        else:
+            nested[k] = value
+    sc = validate(nested, f"{source} (with --set)")
+    return dataclasses.replace(sc, source=str(source))
 
 
 def load(path, overrides=()):
-    """Load, validate and override a scenario file. Returns the resolved nested dict ('' = top level)."""
+    """Load, validate and override a scenario file. Returns the :class:`Scenario` (its ``source`` is ``path``)."""
     raw = read_toml(path, "scenario file")
-    sc = validate(raw, str(path))
-    if not overrides:
-        return sc
-    nested = to_toml_dict(sc)
-    for text in overrides:
-        sec, key, value = parse_override(text)
-        if sec:
-            if not isinstance(nested.get(sec), dict):
-                raise InputError("command line", f"--set {text}", f"unknown section {sec!r}; allowed: "
-                                 f"{', '.join(s for s in SCHEMA if s)}")
-            nested[sec][key] = value
-        else:
-            nested[key] = value
-    return validate(nested, f"{path} (with --set)")
-
-
-def to_toml_dict(sc):
-    out = dict(sc[""])
-    for sec, vals in sc.items():
-        if sec:
-            out[sec] = dict(vals)
-    return out
+    validate(raw, str(path))  # errors in the file itself name the file alone
+    return _apply_overrides(raw, list(overrides), str(path))
 
 
 def _toml_value(v):
@@ -225,23 +388,28 @@ def _toml_value(v):
         return "true" if v else "false"
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
+    if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return repr(v)
 
 
 def dumps(sc):
     """TOML text of a resolved scenario, with units as comments."""
-    lines = []
-    for k, v in sc[""].items():
-        lines.append(f"{k} = {_toml_value(v)}" + (f"  # {SCHEMA[''][k]['unit']}" if SCHEMA[""][k]["unit"] else ""))
-    for sec, vals in sc.items():
-        if not sec:
-            continue
-        lines.append(f"\n[{sec}]")
-        for k, v in vals.items():
-            unit = SCHEMA[sec][k]["unit"]
-            lines.append(f"{k} = {_toml_value(v)}" + (f"  # {unit}" if unit else ""))
+    def line(specs, k, v):
+        unit = specs[k]["unit"]
+        return f"{k} = {_toml_value(v)}" + (f"  # {unit}" if unit else "")
+
+    lines = [line(SCHEMA[""], k, v) for k, v in sc.top_level().items()]
+    for name in SECTIONS:
+        lines.append(f"\n[{name}]")
+        lines += [line(SCHEMA[name], k, v) for k, v in getattr(sc, name).as_dict().items()]
+    if sc.params:
+        from exo_mj.hydraulics.params import unit_of
+
+        lines.append("\n[params]  # hydraulic parameter overrides (units as in models/hydraulics.toml)")
+        for key, value in sc.params:
+            unit = unit_of(key.removeprefix("params."))
+            lines.append(f"{key.removeprefix('params.')} = {_toml_value(value)}" + (f"  # {unit}" if unit else ""))
     return "\n".join(lines) + "\n"
 
 

@@ -58,7 +58,7 @@ TANK_MASS = 10.0
 DEFAULT_PAYLOAD = 30.0
 
 # ---------------------------------------------------------------------------------------------------------------
-# Joints: sagittal hinges. ``axis`` gives the sign convention of hydraulics-data.md §6 (flexion / dorsiflexion +).
+# Joints: sagittal hinges. ``axis`` gives the sign convention of docs/sources.md#sign-conventions (flexion / dorsiflexion +).
 # With x forward and z up, a rotation about -y turns a hanging segment forward.
 # ---------------------------------------------------------------------------------------------------------------
 JOINT_AXIS = {"hip": -1, "knee": +1, "ankle": -1, "shoulder": -1, "elbow": -1}  # sign of the y axis
@@ -77,14 +77,14 @@ KEYFRAME_DEG = {
     "squat": dict(root_pitch=SQUAT_TRUNK_LEAN, hip=90.0 + SQUAT_TRUNK_LEAN, knee=90.0, ankle=0.0, shoulder=0.0,
                   elbow=0.0),
     "standing": dict(root_pitch=0.0, hip=0.0, knee=0.0, ankle=0.0, shoulder=0.0, elbow=0.0),
-    # hydraulics-data.md §6.2 at 0 % (left, heel strike) and 50 % (right); arms swing opposite to the legs.
+    # docs/sources.md#walking-key-points at 0 % (left, heel strike) and 50 % (right); arms swing opposite to the legs.
     "walk_start": dict(root_pitch=0.0, left_hip=25.0, left_knee=3.0, left_ankle=0.0, right_hip=-10.0,
                        right_knee=10.0, right_ankle=8.0, left_shoulder=-15.0, left_elbow=20.0,
                        right_shoulder=15.0, right_elbow=25.0),
 }
 
 # Joint angle ranges (deg) over which each cylinder must stay inside its stroke: stand-up path squat -> standing
-# plus arm raise (shoulder 0 -> 90, elbow 0 -> 30) and the walking table (hydraulics-data.md §6.2, arms ±25 / 10-40).
+# plus arm raise (shoulder 0 -> 90, elbow 0 -> 30) and the walking table (docs/sources.md#walking-key-points, arms ±25 / 10-40).
 GAIT_RANGE_DEG = {
     "hip": (-10.0, 90.0 + SQUAT_TRUNK_LEAN),
     "knee": (0.0, 90.0),

@@ -145,7 +145,7 @@ def test_moment_arm_equals_finite_difference_of_length(model):
 
 
 def _gait_postures(model):
-    """Joint-angle samples (n, nq): stand-up path squat -> standing with arm raise, and the §6.2 walking table."""
+    """Joint-angle samples (n, nq): stand-up path squat -> standing with arm raise, and the walking table (docs/sources.md#walking-key-points)."""
     squat = body.keyframe_qpos(model, "squat")
     standing = body.keyframe_qpos(model, "standing")
     s = np.linspace(0.0, 1.0, 41)[:, None]
@@ -154,7 +154,7 @@ def _gait_postures(model):
     for side in C.SIDES:
         for jt, values in arm.items():
             path[:, model.jnt_qposadr[model.joint(f"{side}_{jt}").id]] = values
-    # hydraulics-data.md §6.2 (deg), left at 0 %, right shifted by 50 %; arms swing +-25 deg, elbow 10..40 deg
+    # docs/sources.md#walking-key-points (deg), left at 0 %, right shifted by 50 %; arms swing +-25 deg, elbow 10..40 deg
     hip = [25, 25, 22, 15, 5, -5, -10, -2, 1, 15, 19, 25, 30, 28, 25]
     knee = [3, 10, 18, 14, 8, 5, 10, 38, 43, 60, 63, 50, 25, 5, 3]
     ankle = [0, -5, -3, 2, 6, 9, 8, -12, -18, -10, -7, -2, 0, 0, 0]

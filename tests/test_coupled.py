@@ -5,15 +5,15 @@ import pytest
 
 from exo_mj import scenario as scn
 from exo_mj import runner
+from exo_mj.modes import hydraulic_params
+from exo_mj.modes.body_runs import simulate_body
 from exo_mj.runio import load_run
 
 SKIP = 0.2  # s: tracking metrics after the first 0.2 s (issue 4)
 
 
 def _scenario(*overrides):
-    sc = scn.load("scenarios/standup.toml", list(overrides))
-    sc["_source"] = "scenarios/standup.toml"
-    return sc
+    return scn.load("scenarios/standup.toml", list(overrides))
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_balance_assistance_small(standup_run):
 
 def test_energy_ledger_closes_and_pump_energy_is_p_times_q(standup_run):
     summary, run = standup_run
-    assert abs(summary["energy_balance_residual"]) < 0.01
+    assert abs(summary["energy_balance_residual"]) < 1e-10  # round-off: measured 7e-16
     # pump.energy_J is the integral of supply pressure x pump flow: recompute from the time series
     t = run.time
     e = np.trapezoid(run.channel("supply_pressure") * run.channel("pump_flow"), t)
@@ -89,11 +89,11 @@ def test_start_from_the_static_loads(standup_run):
 
 def test_convergence_halving_both_steps():
     """Halving the body step and the hydraulic sub-step (defaults 0.5 ms / 250 us) changes forces and joint angles
-    < 2 % RMS of their range."""
+    < 0.5 % RMS of their range (measured: forces 0.17 %, joint angles 0.13 %)."""
     runs = []
     for dt, h in ((5e-4, 2.5e-4), (2.5e-4, 1.25e-4)):
         sc = _scenario(f"sim.body_timestep={dt}", f"sim.hydraulic_substep={h}", "sim.record_rate=500.0")
-        rec, hs, info, err = runner.simulate_body(sc)
+        rec, hs, info, err = simulate_body(sc)
         assert err is None
         runs.append(rec.channels())
     a, b = runs
@@ -104,7 +104,7 @@ def test_convergence_halving_both_steps():
             ref = b[key][:n]
             rng = ref.max() - ref.min()
             err = np.sqrt(np.mean((a[key][:n] - ref) ** 2)) / rng
-            assert err < 0.02, f"{key}: {err:.4f}"
+            assert err < 0.005, f"{key}: {err:.4f}"
 
 
 def test_rosenbrock_default_agrees_with_fine_rk4():
@@ -114,7 +114,7 @@ def test_rosenbrock_default_agrees_with_fine_rk4():
     within 10 urad (measured 3 urad)."""
     runs = []
     for extra in ((), ('sim.integrator="rk4"', "sim.hydraulic_substep=3.125e-5")):
-        rec, hs, info, err = runner.simulate_body(_scenario("duration=1.0", *extra))
+        rec, hs, info, err = simulate_body(_scenario("duration=1.0", *extra))
         assert err is None
         runs.append(rec.channels())
     rosw, rk4 = runs
@@ -130,7 +130,7 @@ def test_reduced_fidelity_runs_with_the_default_integrator():
     """The reduced level's linearised start has a slowly growing 11 Hz arm mode (Re lambda ~ +2 1/s) that the
     nonlinear loop holds; the start-up check compares with the exact growth exp(h Re lambda), as RK4's does, and
     lets the run go."""
-    rec, hs, info, err = runner.simulate_body(_scenario("duration=0.2", 'sim.fidelity="reduced"'))
+    rec, hs, info, err = simulate_body(_scenario("duration=0.2", 'sim.fidelity="reduced"'))
     assert err is None
     st = info["stability"]
     assert st["integrator"] == "rosw" and st["stable_at_margin"] and st["max_real_part_per_s"] > 0
@@ -151,16 +151,17 @@ def test_run_bundle_with_a_small_video(tmp_path):
     assert np.abs(frames[-1].astype(float) - frames[0].astype(float)).mean() > 0.5  # the body and cursor moved
     # the saved scenario reloads to the same resolved scenario
     again = scn.load(out / "scenario.toml")
-    assert again["video"]["fps"] == 10 and again[""]["duration"] == 0.5
+    assert again.video.fps == 10 and again.duration == 0.5
+    assert again == sc
 
 
 def test_mobility_coupling_agrees_with_a_fine_explicit_reference():
     """The default coupling (rods as local states, 0.5 ms body step) against the plain explicit coupling at a
     25 us body step (omega_h dt <= 0.04 for the stiffest drive, where explicit coupling is accurate to a few %,
-    numerics-and-speed.md §3.6), over the first 0.5 s of the stand-up."""
+    docs/sources.md#coupling-stability), over the first 0.5 s of the stand-up."""
     runs = []
     for extra in ((), ('sim.coupling="explicit"', "sim.body_timestep=2.5e-5", "sim.hydraulic_substep=1.25e-5")):
-        rec, hs, info, err = runner.simulate_body(_scenario("duration=0.5", *extra))
+        rec, hs, info, err = simulate_body(_scenario("duration=0.5", *extra))
         assert err is None
         runs.append(rec.channels())
     mob, ref = runs
@@ -177,8 +178,8 @@ def _standup_model():
     from exo_mj import body
 
     sc = _scenario()
-    return body.load_model(scn.resolve_path(sc["body"]["model"]), payload_kg=sc["body"]["payload"],
-                           heel_support_m=sc["body"]["heel_support"])
+    return body.load_model(scn.resolve_path(sc.body.model), payload_kg=sc.body.payload,
+                           heel_support_m=sc.body.heel_support)
 
 
 def _coupled_sim(model=None, **kw):
@@ -187,14 +188,13 @@ def _coupled_sim(model=None, **kw):
     from exo_mj.coupling import CoupledSimulation
 
     sc = _scenario()
-    s, m = sc["sim"], sc["motion"]
+    s = sc.sim
     model = _standup_model() if model is None else model
-    dt = s["body_timestep"]
-    ref = motion.standup(model, dt, 1.0, period=m["period"], arm_raise=m["arm_raise"], elbow_flex=m["elbow_flex"],
-                         balance=m["balance_ankle"])
-    sim = CoupledSimulation(model, runner._params(sc), ref, dt, s["hydraulic_substep"], integrator=s["integrator"],
-                            balance_k=sc["balance"]["stiffness"], balance_c=sc["balance"]["damping"],
-                            pressure_setpoint=sc["hydraulics"]["pressure_setpoint"], **kw)
+    dt = s.body_timestep
+    ref = motion.GAITS["standup"](model, sc.motion, dt, 1.0)
+    sim = CoupledSimulation(model, hydraulic_params(sc), ref, dt, s.hydraulic_substep, integrator=s.integrator,
+                            balance_k=sc.balance.stiffness, balance_c=sc.balance.damping,
+                            pressure_setpoint=sc.hydraulics.pressure_setpoint, **kw)
     sim.prepare()
     sim.settle(0.05)
     return sim

@@ -129,7 +129,7 @@ def valve_steps():
 
 def test_valve_step_t90_in_catalogue_class(valve_steps):
     t90_210 = valve_steps[210]["t90_s"]
-    assert 3e-3 <= t90_210 <= 8e-3  # Moog G77x: 0-100 % in 4 ms; hydraulics-data.md §1
+    assert 3e-3 <= t90_210 <= 8e-3  # Moog G77x: 0-100 % in 4 ms; docs/sources.md#step-response-reference
     # slower at 70 bar, roughly as p^-1/2: the ratio lies between 1 and sqrt(3)
     ratio = valve_steps[70]["t90_s"] / t90_210
     assert 1.2 < ratio < math.sqrt(3) * 1.1
@@ -268,8 +268,9 @@ def test_rosw_amplification_is_the_tableau_stability_function():
 
 
 def test_energy_ledger_closes_on_paper_standup_loads():
-    """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close within 0.5 % (the
-    production integrator, ROS34PW2 at 250 us)."""
+    """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close to round-off
+    (measured 1.6e-15 of the pump energy; 1e-10 allows the sum of 3000 steps' rounding, and fails for any dropped
+    or mis-weighted term: the smallest, leakage, is 4e-3) with the production integrator, ROS34PW2 at 250 us."""
     hs, strokes, z0 = _held_at_table3(0.2)
     amp = 0.3 * strokes
     hs.set_reference(hs.U[:, M.U_C0] + amp, amp=amp, omega=2 * math.pi / 3.0, phase=-math.pi / 2, t0=0.0)
@@ -279,7 +280,7 @@ def test_energy_ledger_closes_on_paper_standup_loads():
         hs.step_rosw(1e-3, 250e-6)
     books = hs.ledger()
     assert books["pump_energy"] > 0
-    assert abs(books["relative_residual"]) < 0.005
+    assert abs(books["relative_residual"]) < 1e-10
     # the compression term integrates to the change of V p^2 / (2 beta) up to the moving-wall correction
     assert books["compression_storage"] == pytest.approx(hs.stored_energy() - e0, abs=0.02 * books["pump_energy"])
     # every cylinder traced its reference
@@ -304,7 +305,7 @@ def test_startup_check_refuses_unstable_substep():
 
 
 def test_reduced_fidelity_against_full():
-    """Reduced level: step response within the §1.6 fit error; forces close to the full model."""
+    """Reduced level: step response within the docs/sources.md#reduced-order-valve fit error; forces close to the full model."""
     full = E.valve_step(210 * BAR)
     red = E.valve_step(210 * BAR, fidelity="reduced")
     t = full["time"]
@@ -339,7 +340,7 @@ def test_committed_parameter_file_equals_the_defaults():
 
 
 def test_voltage_driven_coil_is_slower_than_current_drive():
-    """(2.1): with voltage drive the coil's L/R lag (2.4 ms) adds to the spool response (hydraulics-data.md §1.5:
+    """(2.1): with voltage drive the coil's L/R lag (2.4 ms) adds to the spool response (docs/sources.md#current-controlled-amplifier:
     t90 4.2 -> 8.2 ms at 210 bar); the steady spool position is the same."""
     from exo_mj.hydraulics.params import Amplifier
 

@@ -190,20 +190,12 @@ def test_production_integrator_and_merson_agree_on_a_short_paper_standup(tmp_pat
     
 
 def test_run_set_and_fingerprint_scope():
-    """15 simulations in all; the report's own code (exo_mj/paper, compare.py, cli.py) is not fingerprinted."""
+    """15 simulations in all; the report's own code (exo_mj/paper, cli.py) is not fingerprinted."""
     assert paper_runs.run_count() == 15
     assert paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "paper" / "metrics.py")
-    assert paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "compare.py")
     assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "runner.py")
     assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "hydraulics" / "model.py")
     assert metrics.PAPER_STANDUP_LOAD_N is C.TABLE3_FORCE
-
-
-def test_cli_import_path_still_works():
-    from exo_mj import cli, compare
-
-    assert compare.paper_report is paper.paper_report and compare.headline is paper.headline
-    assert "paper" in cli.build_parser().format_help()
 
 
 def test_integrator_agreement_refuses_runs_without_cylinders(synthetic):

@@ -43,11 +43,15 @@ def test_scenario_loader_raises_only_input_errors(data):
     except InputError as exc:
         assert exc.oneline().startswith("fuzz.toml: ")
         return
-    for sec, keys in sc.items():  # accepted values are inside their declared ranges
-        for k, v in keys.items():
-            spec = scn.SCHEMA[sec][k]
+    checked = 0
+    for sec, specs in scn.SCHEMA.items():  # accepted values are inside their declared ranges
+        values = sc.top_level() if sec == "" else getattr(sc, sec).as_dict()
+        for k, v in values.items():
+            spec = specs[k]
             if spec["kind"] == "float":
                 assert math.isfinite(v) and spec["lo"] <= v <= spec["hi"]
+            checked += 1
+    assert checked == sum(len(specs) for specs in scn.SCHEMA.values())
 
 
 @st.composite

@@ -1,5 +1,5 @@
 """Kinematic checks of the walking reference (exo_mj.motion.walk): continuous pelvis path, contacts that neither
-slide nor penetrate, a swing foot clear of the floor, §6.2 hip/knee angles, cylinder lengths inside the strokes."""
+slide nor penetrate, a swing foot clear of the floor, hip/knee angles of docs/sources.md#walking-key-points, cylinder lengths inside the strokes."""
 
 import math
 

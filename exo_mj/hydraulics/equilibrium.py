@@ -13,6 +13,7 @@ import numpy as np
 from scipy import optimize
 
 from exo_mj.hydraulics import model as M
+from exo_mj.units import BAR
 
 _DRIVE_UNKNOWNS = (M.I_, M.PHI, M.OMG, M.PY1, M.PY2, M.XS, M.VS, M.PA, M.PB)
 
@@ -145,7 +146,7 @@ def _solve_pump(hs, t):
     sol = optimize.root(resid, x0, method="hybr", tol=1e-12)
     r = resid(sol.x)
     if not np.all(np.abs(r) < 1e-6):
-        raise EquilibriumError(f"pump: no static equilibrium at setpoint {ps / 1e5:.1f} bar "
+        raise EquilibriumError(f"pump: no static equilibrium at setpoint {ps / BAR:.1f} bar "
                                f"(flow demand beyond the pump?): {sol.message}")
 
 

@@ -1,8 +1,9 @@
 """The hydraulic network as a Python object: parameter packing, named state layout, stepping, diagnostics.
 
 One pump feeds ``n`` drives (servo valve + cylinder). Drive ``i`` uses the cylinder of joint type
-``drive_types[i]``. The state is one flat float64 vector (see :meth:`HydraulicSystem.state_names`); the
-compiled kernels live in :mod:`exo_mj.hydraulics.model` and :mod:`exo_mj.hydraulics.integrate`.
+``drive_types[i]``. The state is one flat float64 vector (see :meth:`HydraulicSystem.state_names`, index constants
+in :mod:`exo_mj.hydraulics.layout`); the compiled right-hand side is :mod:`exo_mj.hydraulics.model` (composed of
+:mod:`exo_mj.hydraulics.components`), the integrators are in :mod:`exo_mj.hydraulics.integrators`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ import math
 import numpy as np
 
 from exo_mj.errors import SimulationDiverged
-from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics import layout as M
+from exo_mj.hydraulics import model, rosw
+from exo_mj.hydraulics.integrators import make_integrator
 from exo_mj.hydraulics.params import HydraulicParams
 
 FIDELITY_LEVELS = ("full", "reduced")
@@ -37,7 +40,6 @@ def pack_globals(p: HydraulicParams, fidelity="full"):
     G = np.zeros(M.NG)
     f, pu, sl = p.fluid, p.pump, p.supply
     rho = f.density
-    G[M.G_RHO] = rho
     G[M.G_BETA] = f.bulk_modulus
     G[M.G_PT] = f.tank_pressure
     G[M.G_PCAV] = f.cavitation_pressure
@@ -182,7 +184,6 @@ class HydraulicSystem:
         self.ledger_g = np.zeros(M.NOG)
         self.clamps = np.zeros(2 + 4 * self.n, dtype=np.int64)
         self.merson_stats = np.zeros(3, dtype=np.int64)
-        self.dydt = np.zeros(self.nstate)
         # ROS34PW2: block Jacobian, its factored W = I - gamma h J_b, and when to refresh them
         n = self.n
         self.jac_pump = np.zeros((M.NPUMP, M.NPUMP))
@@ -195,8 +196,8 @@ class HydraulicSystem:
         self.jacobian_refresh = 1.6e-2  # s: largest age of the block Jacobian (ROS34PW2)
         self.jacobian_refreshes = 0
         self._jac_time = -np.inf
-        self._rosw_h = None
-        self._rosw_request = None
+        self._rosw_h = None  # the sub-step the inverse blocks of W were built for
+        self._integrators = {}  # those of the step_* methods
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
         self._fd_scale = self.default_atol() * 1e7  # natural magnitude of each state, for the Jacobian probes
@@ -306,7 +307,7 @@ class HydraulicSystem:
         dydt = np.zeros(self.nstate)
         O = np.zeros((self.n, M.NO))
         OG = np.zeros(M.NOG)
-        M.rhs(t, y, self.G, self.S, self.D, self.U, self.A, dydt, O, OG)
+        model.rhs(t, y, self.G, self.S, self.D, self.U, self.A, dydt, O, OG)
         return dydt, O, OG
 
     def rhs_function(self):
@@ -317,22 +318,28 @@ class HydraulicSystem:
 
         def f(t, y):
             dydt = np.empty_like(y)
-            M.rhs(t, y, G, S, D, U, A, dydt, O, OG)
+            model.rhs(t, y, G, S, D, U, A, dydt, O, OG)
             return dydt
 
         return f
 
     # ------------------------------------------------------------------ stepping
+    def make_integrator(self, name, substep=None, **settings):
+        """An integrator of this system from :data:`exo_mj.hydraulics.integrators.INTEGRATORS` ("rosw", "rk4",
+        "merson"): ``INTEGRATORS[name](self, substep=substep, **settings)``; its ``advance(dt)`` steps the system."""
+        return make_integrator(self, name, substep, **settings)
+
+    def _integrator(self, name, substep):
+        """The integrator kept for the step_* methods below, one per (name, substep)."""
+        key = (name, substep)
+        integ = self._integrators.get(key)
+        if integ is None:
+            integ = self._integrators[key] = make_integrator(self, name, substep)
+        return integ
+
     def step_rk4(self, dt, h):
         """Advance by dt (s) with RK4 sub-steps of about h (s); returns the average drive outputs over dt."""
-        nsub = max(1, int(round(dt / h)))
-        t_new, code = M.advance_rk4(self.t, self.y, dt / nsub, nsub, self.G, self.S, self.D, self.U, self.A,
-                                    self.work, self.O, self.OG, self.avg, self.avg_g, self.ledger_d,
-                                    self.ledger_g, self.clamps)
-        if code != 0:
-            self._raise_diverged(t_new)
-        self.t = t_new
-        return self.avg
+        return self._integrator("rk4", h).advance(dt)
 
     def step_rosw(self, dt, h):
         """Advance by dt (s) with ROS34PW2 (Rosenbrock-W, order 3) sub-steps of about h (s); returns the average
@@ -341,28 +348,16 @@ class HydraulicSystem:
         The block Jacobian is refreshed when it is ``jacobian_refresh`` (s) old and whenever the sub-step changes
         (a W-method keeps its order with any W; the refresh keeps W close to the stiff modes).
         """
-        if (dt, h) != self._rosw_request:
-            nsub = max(1, int(round(dt / h)))
-            self._rosw_request, self._rosw_split = (dt, h), (nsub, dt / nsub)
-            # the arrays advance_rosw works on, in its argument order (all allocated once, changed in place)
-            self._rosw_arrays = (self.G, self.S, self.D, self.U, self.A, self.work, self.O, self.OG, self.avg,
-                                 self.avg_g, self.ledger_d, self.ledger_g, self.clamps, self._winv_pump,
-                                 self._winv_drive, self.jac_supply, self._tmp)
-        nsub, hs = self._rosw_split
-        if self._rosw_h != hs or abs(self.t - self._jac_time) >= self.jacobian_refresh * (1.0 - 1e-9):
-            self.refresh_jacobian(hs)
-        t_new, code = M.advance_rosw(self.t, self.y, hs, nsub, *self._rosw_arrays)
-        if code != 0:
-            self._raise_diverged(t_new)
-        self.t = t_new
-        return self.avg
+        integ = self._integrator("rosw", h)
+        integ.jacobian_refresh = self.jacobian_refresh
+        return integ.advance(dt)
 
     def refresh_jacobian(self, h):
         """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
         f0, yp, fp = self._jac_scratch
-        M.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
+        rosw.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
                          self.O, self.OG, self.jac_pump, self.jac_drive, self.jac_supply)
-        M.invert_w(M.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive)
+        rosw.invert_w(rosw.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive)
         self._rosw_h = h
         self._jac_time = self.t
         self.jacobian_refreshes += 1
@@ -379,27 +374,20 @@ class HydraulicSystem:
 
     def step(self, dt, h, integrator="rosw"):
         """Advance by dt (s) with the fixed-step integrator named (``rosw`` or ``rk4``), sub-step about h (s)."""
-        if integrator == "rosw":
-            return self.step_rosw(dt, h)
-        if integrator == "rk4":
-            return self.step_rk4(dt, h)
-        raise ValueError(f"fixed-step integrator must be 'rosw' or 'rk4', not {integrator!r}")
+        if integrator not in ("rosw", "rk4"):
+            raise ValueError(f"fixed-step integrator must be 'rosw' or 'rk4', not {integrator!r}")
+        return self.step_rosw(dt, h) if integrator == "rosw" else self.step_rk4(dt, h)
 
     def step_merson(self, dt, rtol=1e-7, atol=None, h0=1e-6, hmax=1e-4):
-        """Advance by dt with adaptive RK-Merson (the paper's method)."""
-        atol = self.default_atol() * (rtol / 1e-7) if atol is None else atol
-        if not hasattr(self, "_h_merson"):
-            self._h_merson = h0
-        t_end = self.t + dt
-        t_new, h, code = M.advance_merson(self.t, self.y, t_end, self._h_merson, hmax, rtol, atol, self.G, self.S,
-                                          self.D, self.U, self.A, self.work, self.O, self.OG, self.O4, self.OG4,
-                                          self.avg, self.avg_g, self.ledger_d, self.ledger_g, self.clamps,
-                                          self.merson_stats)
-        if code != 0:
-            self._raise_diverged(t_new)
-        self._h_merson = h
-        self.t = t_end
-        return self.avg
+        """Advance by dt with adaptive RK-Merson (the paper's method); the step size carries over between calls
+        (h0 is the first one)."""
+        integ = self._integrators.get("merson")
+        if integ is None:
+            integ = self._integrators["merson"] = make_integrator(self, "merson", h0=h0)
+        integ.rtol = rtol
+        integ.atol = self.default_atol() * (rtol / 1e-7) if atol is None else atol
+        integ.hmax = hmax
+        return integ.advance(dt)
 
     def default_atol(self):
         """Absolute tolerances per state: ~1e-7 of each state's natural scale."""

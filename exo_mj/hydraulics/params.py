@@ -21,7 +21,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from exo_mj import constants as C
 from exo_mj.errors import InputError, read_toml
+from exo_mj.units import BAR
 
 CYLINDER_TYPES = ("hip", "knee", "ankle", "shoulder", "elbow")
 
@@ -182,9 +184,12 @@ class ServoValve:
         return self.torque_constant * current / (self.feedback_arm * self.feedback_stiffness)
 
 
-def _cyl(bore, rod, stroke, dead_length, coulomb, viscous, source):
-    return dict(bore=bore, rod_diameter=rod, stroke=stroke, dead_length=dead_length, coulomb_friction=coulomb,
-                viscous_friction=viscous, _source=source)
+def _cyl(joint_type, coulomb, viscous, source):
+    """Defaults of one cylinder type: the geometry shared with the body model (constants.CYLINDER_GEOMETRY, the one
+    place of the sizes) and its friction."""
+    g = C.CYLINDER_GEOMETRY[joint_type]
+    return dict(bore=g["bore"], rod_diameter=g["rod"], stroke=g["stroke"], dead_length=g["dead_length"],
+                coulomb_friction=coulomb, viscous_friction=viscous, _source=source)
 
 
 # docs/sources.md#bores-and-rods (ISO 3320 bores) and #friction-and-leakage (friction scaled by seal diameter);
@@ -194,12 +199,12 @@ def _cyl(bore, rod, stroke, dead_length, coulomb, viscous, source):
 # walking needs up to 8.6 kN where its moment arm is small (hip extension), beyond the 7.9 kN annulus force of a 25/12
 # cylinder at 210 bar.
 CYLINDER_DEFAULTS = {
-    "knee": _cyl(0.025, 0.012, 0.22, 0.10, 150.0, 1000.0, "docs/sources.md#bores-and-rods knee 25/12"),
-    "hip": _cyl(0.032, 0.016, 0.24, 0.10, 200.0, 1400.0, "docs/sources.md#bores-and-rods hip 32/16"),
-    "ankle": _cyl(0.025, 0.012, 0.14, 0.09, 150.0, 1000.0, "docs/sources.md#bores-and-rods ankle 25/12"),
-    "shoulder": _cyl(0.025, 0.012, 0.16, 0.09, 150.0, 1000.0,
-                     "docs/sources.md#bores-and-rods 25/12: 86 / 112 bar at the paper's 4.23 kN"),
-    "elbow": _cyl(0.020, 0.010, 0.15, 0.09, 100.0, 700.0, "docs/sources.md#bores-and-rods elbow 20/10"),
+    "knee": _cyl("knee", 150.0, 1000.0, "docs/sources.md#bores-and-rods knee 25/12"),
+    "hip": _cyl("hip", 200.0, 1400.0, "docs/sources.md#bores-and-rods hip 32/16"),
+    "ankle": _cyl("ankle", 150.0, 1000.0, "docs/sources.md#bores-and-rods ankle 25/12"),
+    "shoulder": _cyl("shoulder", 150.0, 1000.0, "docs/sources.md#bores-and-rods 25/12: 86 / 112 bar at the paper's "
+                     "4.23 kN"),
+    "elbow": _cyl("elbow", 100.0, 700.0, "docs/sources.md#bores-and-rods elbow 20/10"),
 }
 
 
@@ -374,7 +379,7 @@ def _check_value(cls, name, value, source, key):
     lo, hi = meta.get("lo"), meta.get("hi")
     rng = f"allowed {'(' if meta.get('lo_open') else '['}{lo:g}, {hi:g}] {meta['unit']}"
     if meta["unit"] == "Pa":
-        rng += f" = [{lo / 1e5:g}, {hi / 1e5:g}] bar"
+        rng += f" = [{lo / BAR:g}, {hi / BAR:g}] bar"
     if not math.isfinite(value):
         raise InputError(source, key, f"must be finite; {rng}")
     if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
@@ -445,6 +450,16 @@ def load_params(path=None, overrides=None):
     if overrides:
         params = params_from_dict(overrides, "overrides", params)
     return params
+
+
+def unit_of(dotted_key):
+    """The unit of a parameter named ``section.name`` or ``cylinder.<type>.name`` ("" if unknown)."""
+    *sec, name = dotted_key.split(".")
+    cls = Cylinder if sec[:1] == ["cylinder"] else SECTIONS.get(".".join(sec))
+    for f in dataclasses.fields(cls) if cls else ():
+        if f.name == name:
+            return f.metadata["unit"]
+    return ""
 
 
 def describe(params=None):

@@ -522,9 +522,8 @@ def _valve_blocks(comp, figs):
                      fmt_number(b and b * 1e3), fmt_number(ref.get("t90_s") and ref["t90_s"] * 1e3)])
     B.append(("table", ["supply [bar]", "t63 ours [ms]", "t63 reference [ms]", "t90 ours [ms]",
                         "t90 reference [ms]"], rows))
-    # hydraulics-data.md is not in this repository
-    B.append(("p", "Reference: hydraulics-data.md §1.5 curve (exo_mj.benches.REFERENCE_STEP_PCT), t63/t90 "
-                   "interpolated. Reproduce with `exo-mj valve-step --out DIR`."))
+    B.append(("p", "Reference: docs/sources.md#step-response-reference curve (exo_mj.benches.REFERENCE_STEP_PCT), "
+                   "t63/t90 interpolated. Reproduce with `exo-mj valve-step --out DIR`."))
     if "valve_step" in figs:
         B.append(("img", "figures/valve_step.png", "Spool step response against the reference curves"))
     return B

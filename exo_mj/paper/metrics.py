@@ -38,7 +38,7 @@ VARIANTS = ("prescribed", "body")
 #: cylinder channel groups compared between integrators: group -> channel suffixes
 INTEGRATOR_GROUPS = {"force": ["force"], "pressure": ["p_a", "p_b"], "spool": ["spool"]}
 
-#: What the paper states (section 3 and paper-targets.md). None where it gives no number.
+#: What the paper states (section 3 and docs/sources.md#reported-results). None where it gives no number.
 PAPER = {
     "standup": {"efficiency": 0.5, "efficiency_range": [0.5, None], "pump_mean_power_W": None,
                 "useful_mean_power_W": None, "rms_tracking_error_m": None,

@@ -9,7 +9,8 @@ A run is a results bundle ``RUNS_DIR/<name>`` (``summary.json`` + ``timeseries.n
 The whole set is :data:`RUNS` (5 runs) plus the pump-regulator sweep :data:`SWEEP_BAR` (10 more settings;
 the 210 bar point of each sweep is its base run): :func:`run_count` = 15 simulations.
 
-:func:`simulate_scenario` is the only function that runs a scenario.
+:func:`simulate_scenarios` is the only function that runs scenarios: the new runs go, in parallel, to local worker
+processes of the study engine (:mod:`exo_mj.study.engine`, the engine of ``exo-mj sweep``).
 """
 
 from __future__ import annotations
@@ -86,10 +87,10 @@ def write_text_atomic(path, text):
 # provenance: which code made a bundle
 # =============================================================================================================
 def _is_report_code(path):
-    """True for the sources of the report itself (this package, the former compare.py, the CLI): they do not
+    """True for the sources of the report itself (this package and the CLI): they do not
     change a simulation, so they stay out of the fingerprint."""
     rel = path.relative_to(REPO / "exo_mj")
-    return rel.parts[0] == "paper" or str(rel) in ("compare.py", "cli.py")
+    return rel.parts[0] == "paper" or str(rel) == "cli.py"
 
 
 def source_fingerprint():
@@ -123,17 +124,48 @@ def note_run_in_manifest(runs_dir, name, fingerprint):
 # =============================================================================================================
 # making and reusing runs
 # =============================================================================================================
-def simulate_scenario(scenario_file, sets, run_dir, progress):
-    """Run the scenario file ``scenario_file`` with the ``--set`` overrides ``sets`` (no video) into ``run_dir``,
-    overwriting it. Returns the run's summary dict; raises when the run cannot start."""
-    from exo_mj import runner
+def simulate_scenarios(runs, progress=True, workers=None, on_done=None):
+    """Run the scenarios ``runs`` (a list of (name, scenario file, ``--set`` overrides, run_dir)), no video,
+    each into its run_dir (overwritten), in parallel on ``workers`` local worker processes (default: the cores;
+    0: this process) through the study engine (:mod:`exo_mj.study.engine`, the same as ``exo-mj sweep``): the
+    single call into the run engine. ``on_done(name, record)`` is called as each run ends. Returns name -> record
+    {status, reason (the run's error or None), wall_time_s (s, in its worker)}; a run that cannot start has
+    status "failed" and no bundle. Ctrl-C raises KeyboardInterrupt once the workers are stopped."""
     from exo_mj import scenario as scn
+    from exo_mj.study import engine
 
-    # the single call into the run engine
-    sc = scn.load(scenario_file, list(sets) + ["video.enabled=false"])
-    sc["_source"] = str(scenario_file)
-    summary, _, _ = runner.run_scenario(sc, run_dir, force=True, video=False, progress=progress)
-    return summary
+    jobs, out = [], {}
+    for name, scenario_file, sets, run_dir in runs:
+        try:
+            sc = scn.load(scenario_file, list(sets) + ["video.enabled=false"])
+        except Exception as exc:  # a scenario that does not load is a failed run, like one that cannot start
+            out[name] = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}", "wall_time_s": 0.0}
+            if Path(run_dir).exists():
+                shutil.rmtree(run_dir, ignore_errors=True)
+            if on_done:
+                on_done(name, out[name])
+            continue
+        jobs.append(engine.Job(key=name, label=name, scenario_toml=scn.dumps(sc), source=str(scenario_file),
+                               bundle=str(Path(run_dir).resolve()), plots=True))
+    if jobs:
+        with engine.Pool(min(workers if workers is not None else engine.default_workers(), len(jobs))) as pool:
+            log(progress, f"{len(jobs)} runs on {pool.description}")
+            recs, interrupted = pool.run(jobs, "paper runs", progress,
+                                         on_record=(lambda job, rec: on_done(job.key, rec)) if on_done else None)
+        if interrupted:
+            raise KeyboardInterrupt
+        out.update(recs)
+    return out
+
+
+def simulate_scenario(scenario_file, sets, run_dir, progress):
+    """Run one scenario file with the ``--set`` overrides ``sets`` (no video) into ``run_dir`` in this process
+    (:func:`simulate_scenarios`). Returns the run's summary dict; raises RuntimeError when the run cannot
+    start."""
+    rec = simulate_scenarios([("run", scenario_file, sets, run_dir)], progress=False, workers=0)["run"]
+    if rec["status"] == "failed":
+        raise RuntimeError(rec["reason"])
+    return json.loads((Path(run_dir) / "summary.json").read_text())
 
 
 def _reused_record(rec, path, runs_dir, fingerprint):
@@ -148,50 +180,66 @@ def _reused_record(rec, path, runs_dir, fingerprint):
     return rec
 
 
+def _new_record(name, scenario, sets, runs_dir):
+    return {"name": name, "scenario": scenario, "set": list(sets), "path": str(Path(runs_dir) / name),
+            "reused": False, "error": None, "wall_s": None}
+
+
+def _reusable(rec, runs_dir, reuse, fingerprint):
+    """The reused record of a bundle already in place (``reuse``), else None."""
+    path = Path(rec["path"])
+    if reuse and (path / "summary.json").is_file() and (path / "timeseries.npz").is_file():
+        return _reused_record(rec, path, runs_dir, fingerprint)
+    return None
+
+
+def make_runs(plan, runs_dir, reuse=False, progress=True, fingerprint=None, workers=None):
+    """Make (or, with ``reuse``, reuse) the runs of ``plan`` (name -> (scenario file relative to the repository,
+    --set overrides)) in ``runs_dir``, the new ones in parallel (:func:`simulate_scenarios`). Returns name ->
+    record {name, path, status, reused, error, wall_s (s)}, in plan order; never raises for a failed
+    simulation."""
+    recs = {n: _new_record(n, s, sets, runs_dir) for n, (s, sets) in plan.items()}
+    todo = []
+    for n, rec in recs.items():
+        reused = _reusable(rec, runs_dir, reuse, fingerprint)
+        if reused is not None:
+            recs[n] = reused
+        else:
+            todo.append((n, REPO / plan[n][0], plan[n][1], Path(runs_dir) / n))
+
+    def done(name, r):
+        rec = recs[name]
+        rec.update(status=r["status"], error=r["reason"], wall_s=r["wall_time_s"])
+        if r["status"] not in ("failed", "lost"):  # a bundle was written: note which code made it
+            rec.update(source_fingerprint=fingerprint, stale=False)
+            note_run_in_manifest(runs_dir, name, fingerprint)
+        log(progress, f"  {name}: {rec['status']} ({rec['wall_s'] or 0:.1f} s)"
+            + (f" - {rec['error']}" if rec["error"] and rec["status"] != "ok" else ""))
+
+    simulate_scenarios(todo, progress, workers, on_done=done)
+    return recs
+
+
 def ensure_run(name, scenario, sets, runs_dir, reuse=False, progress=True, fingerprint=None):
     """Run ``scenario`` (with ``sets``) into ``runs_dir/name`` unless ``reuse`` and a bundle is there.
     Returns a record {name, path, status, reused, error, wall_s (s)}; never raises for a failed simulation."""
-    path = Path(runs_dir) / name
-    rec = {"name": name, "scenario": scenario, "set": list(sets), "path": str(path), "reused": False,
-           "error": None, "wall_s": None}
-    if reuse and (path / "summary.json").is_file() and (path / "timeseries.npz").is_file():
-        reused = _reused_record(rec, path, runs_dir, fingerprint)
-        if reused is not None:
-            return reused
-    t0 = time.perf_counter()
-    try:
-        summary = simulate_scenario(REPO / scenario, sets, path, progress)
-        rec.update(status=summary.get("status"), error=summary.get("error"), source_fingerprint=fingerprint,
-                   stale=False)
-        note_run_in_manifest(runs_dir, name, fingerprint)
-    except ImportError:  # the simulator itself cannot be imported: nothing else would run either
-        raise
-    except Exception as exc:  # a run that cannot start (e.g. no static equilibrium) is reported, not fatal
-        rec.update(status="failed", error=f"{type(exc).__name__}: {exc}")
-        if path.exists():  # never report a stale bundle of an earlier invocation
-            shutil.rmtree(path, ignore_errors=True)
-    rec["wall_s"] = time.perf_counter() - t0
-    log(progress, f"  {name}: {rec['status']} ({rec['wall_s']:.1f} s)" + (f" - {rec['error']}" if rec["error"]
-                                                                          and rec["status"] != "ok" else ""))
-    return rec
+    return make_runs({name: (scenario, sets)}, runs_dir, reuse, progress, fingerprint, workers=0)[name]
 
 
-def ensure_all_runs(runs_dir, reuse=False, progress=True, fingerprint=None):
-    """Make (or reuse) every run of :data:`RUNS` and :data:`SWEEP_BAR` in ``runs_dir``.
+def ensure_all_runs(runs_dir, reuse=False, progress=True, fingerprint=None, workers=None):
+    """Make (or reuse) every run of :data:`RUNS` and :data:`SWEEP_BAR` in ``runs_dir``, the new ones in parallel
+    on ``workers`` local processes (default: the cores).
     Returns (records: run name -> record, sweep records: base run -> {setting bar: record})."""
-    recs = {n: ensure_run(n, s, sets, runs_dir, reuse, progress, fingerprint) for n, (s, sets) in RUNS.items()}
-    sweep_recs = {}
+    plan = dict(RUNS)
     for base in SWEEP_RUNS:
-        sweep_recs[base] = {}
         for p in SWEEP_BAR[base]:
-            if p == BASE_SETPOINT_BAR:
-                sweep_recs[base][p] = recs[base]
-            else:
-                sweep_recs[base][p] = ensure_run(sweep_run_name(base, p), RUNS[base][0],
-                                                 [f"hydraulics.pressure_setpoint={p * BAR:.1f}"], runs_dir, reuse,
-                                                 progress, fingerprint)
-    made = len(recs) + sum(1 for d in sweep_recs.values() for p in d if p != BASE_SETPOINT_BAR)
-    assert made == run_count(), (made, run_count())
+            if p != BASE_SETPOINT_BAR:
+                plan[sweep_run_name(base, p)] = (RUNS[base][0], [f"hydraulics.pressure_setpoint={p * BAR:.1f}"])
+    made = make_runs(plan, runs_dir, reuse, progress, fingerprint, workers)
+    recs = {n: made[n] for n in RUNS}
+    sweep_recs = {base: {p: recs[base] if p == BASE_SETPOINT_BAR else made[sweep_run_name(base, p)]
+                         for p in SWEEP_BAR[base]} for base in SWEEP_RUNS}
+    assert len(made) == run_count(), (len(made), run_count())
     return recs, sweep_recs
 
 

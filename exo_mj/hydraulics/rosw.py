@@ -1,0 +1,266 @@
+"""Rosenbrock-W integrator of the hydraulic network: ROS34PW2 (Rang & Angermann 2005) with a block Jacobian, the
+production method.
+
+The network's stiff modes are local to each drive (the 10 kHz spool-on-pilot-oil mode, the 1.6 kHz coil, the pilot
+chambers) or to the pump; the drives meet only through the supply pressure and, in the coupled mode, the rod
+mobility A. W = I - gamma h J_b with J_b = the pump block, the 11 x 11 block of every drive (its rod row with the
+diagonal mobility A_ii only) and the supply-pressure column of the drives. ROS34PW2 keeps order 3 for *any* W (a
+W-method), so the dropped couplings and a Jacobian kept for several body steps cost no order, only the stability
+of the weak couplings left explicit (checked at start-up, see :mod:`exo_mj.hydraulics.stability`). Outputs
+(forces, ledger powers) are integrated with the trapezoidal rule on the sub-step end points, so the ledger
+identities still close to round-off.
+
+Pieces: the tableau (ROSW_*), :func:`block_jacobian` (finite differences, 13 RHS evaluations), :func:`invert_w`
+(the explicit inverse blocks of W), :func:`_solve_w` (W^-1 x) and :func:`advance_rosw` (the sub-steps of one body
+step in one compiled call). Return codes as in :mod:`exo_mj.hydraulics.rk`.
+"""
+
+import numpy as np
+from numba import njit
+
+from exo_mj.hydraulics.layout import I_, NDRV, NPUMP, O_FROD, OMG, PHI, PS, PUY, G_PCAV, V, VR, VS, VY, XR, Y
+from exo_mj.hydraulics.model import FASTMATH, rhs, rhs_core
+from exo_mj.hydraulics.rk import accumulate, all_finite, clamp_pressures, finish
+
+FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
+
+
+# Pump states probed together with a drive state that no pump row sees (the pump rows read the drives only
+# through the supply flow, which depends on spool, pilot and chamber pressures): (drive state, pump state) pairs.
+_JAC_PAIRS = np.array([(I_, XR), (PHI, VR), (OMG, Y), (VS, VY), (V, PUY)], dtype=np.int64)
+
+
+@njit(cache=True)
+def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
+    """Finite-difference block Jacobian of rhs() at (t, y): 13 evaluations for any number of drives.
+
+    scale: (nstate,) natural magnitude of each state (the probe is FD_REL * max(|y|, scale)).
+    f0, yp, fp: (nstate,) scratch. Jp: (6, 6) pump block. Jd: (n, 11, 11) drive blocks (rod-velocity row with the
+    diagonal mobility only). Jc: (n, 11) d f_drive / d p_s, the drives' supply-pressure column.
+    Probes: p_s alone (an exact column in every row); then each drive state of all drives at once (drives do not
+    see each other's states except through the rod mobility, whose diagonal part is rebuilt from each drive's own
+    rod force), five of them together with one pump state each (see _JAC_PAIRS).
+    """
+    n = D.shape[0]
+    ns = y.shape[0]
+    rhs_core(t, y, G, S, D, U, A, f0, O, OG, False)
+    frod0 = np.empty(n)  # 10 doubles once per Jacobian, not per sub-step
+    for i in range(n):
+        frod0[i] = O[i, O_FROD]
+    for k in range(ns):
+        yp[k] = y[k]
+    dlt = FD_REL * max(abs(y[PS]), scale[PS])
+    yp[PS] = y[PS] + dlt
+    rhs_core(t, yp, G, S, D, U, A, fp, O, OG, False)
+    yp[PS] = y[PS]
+    for r in range(NPUMP):
+        Jp[r, PS] = (fp[r] - f0[r]) / dlt
+    for i in range(n):
+        b = NPUMP + NDRV * i
+        for r in range(NDRV):
+            Jc[i, r] = (fp[b + r] - f0[b + r]) / dlt
+    dl = np.empty(n)
+    for c in range(NDRV):
+        pc = -1
+        for k in range(_JAC_PAIRS.shape[0]):
+            if _JAC_PAIRS[k, 0] == c:
+                pc = _JAC_PAIRS[k, 1]
+        if pc >= 0:
+            dlt = FD_REL * max(abs(y[pc]), scale[pc])
+            yp[pc] = y[pc] + dlt
+        for i in range(n):
+            b = NPUMP + NDRV * i
+            dl[i] = FD_REL * max(abs(y[b + c]), scale[b + c])
+            yp[b + c] = y[b + c] + dl[i]
+        rhs_core(t, yp, G, S, D, U, A, fp, O, OG, False)
+        if pc >= 0:
+            yp[pc] = y[pc]
+            for r in range(NPUMP):
+                Jp[r, pc] = (fp[r] - f0[r]) / dlt
+        for i in range(n):
+            b = NPUMP + NDRV * i
+            yp[b + c] = y[b + c]
+            for r in range(NDRV):
+                Jd[i, r, c] = (fp[b + r] - f0[b + r]) / dl[i]
+            Jd[i, V, c] = A[i, i] * (O[i, O_FROD] - frod0[i]) / dl[i]
+
+
+@njit(cache=True)
+def _invert(w, inv):
+    """inv <- w^-1 for a small square matrix by Gauss-Jordan elimination with partial pivoting (w is destroyed)."""
+    m = w.shape[0]
+    for r in range(m):
+        for c in range(m):
+            inv[r, c] = 0.0
+        inv[r, r] = 1.0
+    for c in range(m):
+        p = c
+        big = abs(w[c, c])
+        for r in range(c + 1, m):
+            if abs(w[r, c]) > big:
+                big = abs(w[r, c])
+                p = r
+        if p != c:
+            for k in range(m):
+                tmp = w[c, k]
+                w[c, k] = w[p, k]
+                w[p, k] = tmp
+                tmp = inv[c, k]
+                inv[c, k] = inv[p, k]
+                inv[p, k] = tmp
+        d = 1.0 / w[c, c]
+        for k in range(m):
+            w[c, k] *= d
+            inv[c, k] *= d
+        for r in range(m):
+            if r != c:
+                f = w[r, c]
+                if f != 0.0:
+                    for k in range(m):
+                        w[r, k] -= f * w[c, k]
+                        inv[r, k] -= f * inv[c, k]
+
+
+@njit(cache=True)
+def invert_w(gh, Jp, Jd, Wp, Wd):
+    """W = I - gh J_b, inverted block by block (gh = gamma h, s): the pump block into Wp (6, 6), every drive block
+    into Wd (n, 11, 11), transposed (Wd[i, c, r] = (W_i^-1)[r, c]). Explicit inverses make each stage's solve a few
+    small matrix-vector products."""
+    n = Jd.shape[0]
+    w = np.empty((NDRV, NDRV))
+    wp = np.empty((NPUMP, NPUMP))
+    for r in range(NPUMP):
+        for c in range(NPUMP):
+            wp[r, c] = -gh * Jp[r, c]
+        wp[r, r] += 1.0
+    _invert(wp, Wp)
+    for i in range(n):
+        for r in range(NDRV):
+            for c in range(NDRV):
+                w[r, c] = -gh * Jd[i, r, c]
+            w[r, r] += 1.0
+        _invert(w, Wd[i])
+        for r in range(NDRV):  # stored transposed for _solve_w's column form
+            for c in range(r):
+                tmp = Wd[i, r, c]
+                Wd[i, r, c] = Wd[i, c, r]
+                Wd[i, c, r] = tmp
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _solve_w(gh, Wp, Wd, Jc, x, tmp):
+    """x <- W^-1 x for the block lower-triangular W (pump block first, then the drives with the p_s column).
+    Wp, Wd: the inverted blocks from invert_w; tmp: (11,) scratch."""
+    n = Wd.shape[0]
+    for r in range(NPUMP):
+        s = 0.0
+        for c in range(NPUMP):
+            s += Wp[r, c] * x[c]
+        tmp[r] = s
+    for r in range(NPUMP):
+        x[r] = tmp[r]
+    dps = gh * x[PS]
+    for i in range(n):
+        b = NPUMP + NDRV * i
+        for r in range(NDRV):
+            x[b + r] += dps * Jc[i, r]
+        # column form on the transposed inverse (rows of Wd[i] are columns of W^-1): contiguous axpys
+        for r in range(NDRV):
+            tmp[r] = 0.0
+        for c in range(NDRV):
+            xc = x[b + c]
+            for r in range(NDRV):
+                tmp[r] += Wd[i, c, r] * xc
+        for r in range(NDRV):
+            x[b + r] = tmp[r]
+
+
+# ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3 as a W-method, L-stable, stiffly accurate.
+ROSW_GAMMA = 0.43586652150845900
+ROSW_ALPHA = np.array([[0.0, 0.0, 0.0, 0.0],
+                      [0.87173304301691801, 0.0, 0.0, 0.0],
+                      [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
+                      [0.0, 0.0, 1.0, 0.0]])
+ROSW_GAMMAS = np.array([[ROSW_GAMMA, 0.0, 0.0, 0.0],
+                       [-0.87173304301691801, ROSW_GAMMA, 0.0, 0.0],
+                       [-0.90338057013044082, 0.054180672388095326, ROSW_GAMMA, 0.0],
+                       [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, ROSW_GAMMA]])
+ROSW_B = np.array([0.24212380706095346, -1.2232505839045147, 1.5452602553351020, ROSW_GAMMA])
+
+
+def _transformed(alpha, gammas, b):
+    """Hairer-Wanner transformed coefficients: a = alpha Gamma^-1, c = diag(1/gamma) - Gamma^-1, m = b Gamma^-1."""
+    gi = np.linalg.inv(gammas)
+    a = alpha @ gi
+    c = np.diag(1.0 / np.diag(gammas)) - gi
+    m = b @ gi
+    return a, c, m, alpha.sum(axis=1)
+
+
+ROSW_A, ROSW_C, ROSW_M, ROSW_NODES = _transformed(ROSW_ALPHA, ROSW_GAMMAS, ROSW_B)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd, Jc, tmp):
+    """Advance y in place by nsub sub-steps of ROS34PW2 in transformed form (Hairer-Wanner IV.7; the tableau
+    ROSW_* is compiled in as constants):
+    W u_i = gamma h f(t + c_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,  y+ = y + sum_j m_j u_j,
+    W^-1 = (I - gamma h J_b)^-1 from invert_w (Wp, Wd), Jc the drives' supply-pressure column, tmp (11,) scratch.
+    Outputs with the trapezoidal rule on the sub-step end points.
+
+    work: (6, nstate) scratch (the four stages in rows 0..3). Returns (t_end, code).
+    """
+    n = D.shape[0]
+    ns = y.shape[0]
+    gamma = ROSW_GAMMA
+    u0 = work[0]
+    u1 = work[1]
+    u2 = work[2]
+    u3 = work[3]
+    yt = work[4]
+    f = work[5]
+    gh = gamma * h
+    # the tableau as scalars, each stage as straight loops over the state (vectorised by the compiler)
+    a10, a20, a21 = ROSW_A[1, 0], ROSW_A[2, 0], ROSW_A[2, 1]
+    a30, a31, a32 = ROSW_A[3, 0], ROSW_A[3, 1], ROSW_A[3, 2]
+    c10, c20, c21 = gamma * ROSW_C[1, 0], gamma * ROSW_C[2, 0], gamma * ROSW_C[2, 1]
+    c30, c31, c32 = gamma * ROSW_C[3, 0], gamma * ROSW_C[3, 1], gamma * ROSW_C[3, 2]
+    m0, m1, m2, m3 = ROSW_M[0], ROSW_M[1], ROSW_M[2], ROSW_M[3]
+    t1, t2, t3 = ROSW_NODES[1] * h, ROSW_NODES[2] * h, ROSW_NODES[3] * h
+    avg[:, :] = 0.0
+    avg_g[:] = 0.0
+    pcav = G[G_PCAV]
+    rhs(t, y, G, S, D, U, A, f, O, OG)
+    accumulate(0.5 * h, O, OG, avg, avg_g)
+    for s in range(nsub):
+        for k in range(ns):
+            u0[k] = gh * f[k]
+        _solve_w(gh, Wp, Wd, Jc, u0, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a10 * u0[k]
+        rhs_core(t + t1, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u1[k] = gh * f[k] + c10 * u0[k]
+        _solve_w(gh, Wp, Wd, Jc, u1, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a20 * u0[k] + a21 * u1[k]
+        rhs_core(t + t2, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u2[k] = gh * f[k] + c20 * u0[k] + c21 * u1[k]
+        _solve_w(gh, Wp, Wd, Jc, u2, tmp)
+        for k in range(ns):
+            yt[k] = y[k] + a30 * u0[k] + a31 * u1[k] + a32 * u2[k]
+        rhs_core(t + t3, yt, G, S, D, U, A, f, O, OG, False)
+        for k in range(ns):
+            u3[k] = gh * f[k] + c30 * u0[k] + c31 * u1[k] + c32 * u2[k]
+        _solve_w(gh, Wp, Wd, Jc, u3, tmp)
+        for k in range(ns):
+            y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
+        t += h
+        clamp_pressures(y, n, pcav, clamps)
+        if not all_finite(y):
+            return t, 1
+        rhs(t, y, G, S, D, U, A, f, O, OG)
+        accumulate(0.5 * h if s == nsub - 1 else h, O, OG, avg, avg_g)
+    finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
+    return t, 0

@@ -1,0 +1,161 @@
+"""On-disk cache of reference solves (the walk's :func:`exo_mj.motion.solve_walk`, ~4-5 s per run otherwise).
+
+A solve is keyed by a sha256 over everything its result depends on:
+
+* the compiled model's arrays that the solve reads (bodies, joints, geoms, keyframes, ``qpos0``, names), so a
+  different payload, heel support or MJCF gives a different key;
+* the solve's arguments (``repr`` of each, so floats are exact);
+* the solver's code (the bytes of ``motion.py``, ``body.py`` and ``constants.py``) and the numpy and scipy
+  versions.
+
+The result is stored as ``<kind>-<key>.npz`` (arrays as they are, float64, so a cached result is bit-identical to
+the fresh solve; tests/test_study.py checks it), written atomically (:mod:`exo_mj.atomic`) so a reader never sees
+half a file; two processes that miss at once both solve and write the same bytes.
+
+Where: :func:`set_directory` (a study points its workers at ``OUT/cache``), else ``$EXO_MJ_SOLVE_CACHE``, else
+``~/.cache/exo_mj/solves``; the value ``off`` (either way) disables the cache. An unwritable directory or an
+unreadable entry only costs the solve (the run goes on).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from exo_mj import atomic
+from exo_mj.errors import InputError
+
+ENV = "EXO_MJ_SOLVE_CACHE"
+DEFAULT_DIR = Path.home() / ".cache" / "exo_mj" / "solves"
+_PACKAGE = Path(__file__).resolve().parent
+#: files whose code decides a solve's result (any edit gives new keys)
+SOLVER_FILES = ("motion.py", "body.py", "constants.py")
+#: compiled-model arrays a reference solve may read
+MODEL_ARRAYS = ("qpos0", "body_parentid", "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass",
+                "body_inertia", "jnt_type", "jnt_bodyid", "jnt_qposadr", "jnt_axis", "jnt_pos", "jnt_range",
+                "jnt_limited", "geom_type", "geom_bodyid", "geom_pos", "geom_quat", "geom_size", "key_qpos", "names")
+
+_override = None  # set_directory()'s value: None = not set
+
+
+def set_directory(path):
+    """Use ``path`` (a directory, or "off") for this process; None goes back to the environment / default."""
+    global _override
+    _override = None if path is None else str(path)
+
+
+@contextlib.contextmanager
+def directory(path):
+    """Context manager: :func:`set_directory` ``path`` inside, the previous setting after."""
+    global _override
+    old = _override
+    set_directory(path)
+    try:
+        yield
+    finally:
+        _override = old
+
+
+def cache_dir():
+    """The cache directory in use (Path), or None when the cache is off."""
+    where = _override if _override is not None else os.environ.get(ENV, "")
+    if where.strip().lower() == "off":
+        return None
+    return Path(where).expanduser() if where.strip() else DEFAULT_DIR
+
+
+def model_digest(model):
+    """sha256 hex digest of the compiled model's :data:`MODEL_ARRAYS` (dtype, shape and bytes of each)."""
+    h = hashlib.sha256()
+    for name in MODEL_ARRAYS:
+        a = np.ascontiguousarray(getattr(model, name))
+        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _code_digest():
+    import scipy
+
+    h = hashlib.sha256(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
+    for f in SOLVER_FILES:
+        h.update(f.encode())
+        h.update((_PACKAGE / f).read_bytes())
+    return h.hexdigest()
+
+
+def solve_key(kind, model, args):
+    """The cache key (64 hex) of solve ``kind`` on ``model`` with the arguments ``args`` (a dict)."""
+    h = hashlib.sha256(kind.encode())
+    h.update(model_digest(model).encode())
+    h.update(_code_digest().encode())
+    h.update(repr(sorted(args.items())).encode())
+    return h.hexdigest()
+
+
+def cached(kind, model, args, solve, encode, decode):
+    """``solve()`` through the cache: ``decode(arrays)`` of the stored entry, or the fresh result (then stored as
+    ``encode(result)``, a dict of arrays). ``args`` are the solve's arguments (they go into the key)."""
+    where = cache_dir()
+    if where is None:
+        return solve()
+    path = where / f"{kind}-{solve_key(kind, model, args)[:40]}.npz"
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return decode({k: z[k] for k in z.files})
+        except (OSError, ValueError, KeyError, EOFError):
+            pass  # unreadable or from another layout: solve again and overwrite
+    result = solve()
+    try:
+        atomic.make_dir(where, "solve cache")
+        buf = io.BytesIO()
+        np.savez(buf, **encode(result))
+        atomic.write_bytes_to(path, lambda f: f.write(buf.getvalue()))
+    except InputError:
+        pass  # the cache is an optimisation: an unwritable directory costs only the next solve
+    return result
+
+
+# -------------------------------------------------------------------------------------------------------------
+# the walk's solve (exo_mj.motion.solve_walk)
+# -------------------------------------------------------------------------------------------------------------
+def _spline_arrays(prefix, sp):
+    return {f"{prefix}_x": sp.x, f"{prefix}_c": sp.c, f"{prefix}_axis": np.array(sp.axis),
+            f"{prefix}_extrapolate": np.array(str(sp.extrapolate))}
+
+
+def _spline(a, prefix):
+    from scipy.interpolate import CubicSpline
+
+    ext = str(a[f"{prefix}_extrapolate"])
+    ext = {"True": True, "False": False}.get(ext, ext)
+    return CubicSpline.construct_fast(a[f"{prefix}_c"], a[f"{prefix}_x"], ext, int(a[f"{prefix}_axis"]))
+
+
+def _encode_walk(sol):
+    return {**_spline_arrays("pitch", sol.pitch), **_spline_arrays("ankle", sol.ankle_offset),
+            "info": np.array(json.dumps(sol.info))}
+
+
+def _decode_walk(a):
+    from exo_mj.motion import WalkSolution
+
+    return WalkSolution(_spline(a, "pitch"), _spline(a, "ankle"), json.loads(str(a["info"])))
+
+
+def walk_solution(model, stride_time=1.6, **kwargs):
+    """:func:`exo_mj.motion.solve_walk` ``(model, stride_time, **kwargs)`` through the cache: a
+    :class:`~exo_mj.motion.WalkSolution` whose splines (pelvis pitch, rad; ankle offset, rad) have the very
+    breakpoints and coefficients of the fresh solve."""
+    from exo_mj import motion
+
+    args = {"stride_time": stride_time, **kwargs}
+    return cached("walk", model, args, lambda: motion.solve_walk(model, stride_time, **kwargs), _encode_walk,
+                  _decode_walk)

@@ -1,0 +1,111 @@
+"""The summary of a run (``summary.json``) and its few printed lines."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exo_mj import constants as C
+from exo_mj.errors import SimulationDiverged
+from exo_mj.units import BAR
+
+
+def summarize(sc, mode, result, wall, status):
+    """summary.json of a finished (or stopped) run: tracking, forces, pressures, pump, efficiency, the energy ledger
+    and the mode's own entries (:attr:`exo_mj.modes.Mode.summarize`)."""
+    rec, hs, info, error = result
+    ch = rec.channels()
+    t = ch["time"]
+    skip = t >= sc.sim.metrics_skip
+    books = hs.ledger()
+    per = hs.per_drive_ledger()
+    cyl = {}
+    abs_work = 0.0
+    for i, c in enumerate(C.CYLINDERS):
+        e = (ch[f"{c}.length"] - ch[f"{c}.reference_length"])[skip]
+        f = ch[f"{c}.force"]
+        p = np.maximum(ch[f"{c}.p_a"], ch[f"{c}.p_b"])
+        pw = ch[f"{c}.useful_power"]
+        aw = float(np.trapezoid(np.abs(pw), t)) if len(t) > 1 else 0.0
+        abs_work += aw
+        cyl[c] = {"rms_tracking_error_m": float(np.sqrt(np.mean(e**2))) if e.size else None,
+                  "max_tracking_error_m": float(np.abs(e).max()) if e.size else None,
+                  "peak_force_N": float(np.abs(f).max()) if f.size else None,
+                  "mean_force_N": float(f.mean()) if f.size else None,
+                  "rms_force_N": float(np.sqrt(np.mean(f**2))) if f.size else None,
+                  "peak_pressure_Pa": float(p.max()) if p.size else None,
+                  "min_pressure_Pa": float(np.minimum(ch[f"{c}.p_a"], ch[f"{c}.p_b"]).min()) if p.size else None,
+                  "useful_work_J": float(per[c]["useful_work"]),
+                  "positive_work_J": float(per[c]["useful_work_positive"]),
+                  "absolute_work_J": aw,
+                  "throttling_loss_J": float(per[c]["throttling"])}
+    T = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    e_pump = books["pump_energy"]
+    summary = {
+        "scenario": sc.name, "mode": sc.mode, "status": status,
+        "model": info.get("model"),
+        "sim_time_s": T, "wall_time_s": wall,
+        "realtime_factor": T / info["loop_wall_time_s"] if info.get("loop_wall_time_s") else None,
+        "realtime_factor_note": "simulated time / wall time of the time-stepping loop (setup, the start-up "
+                                "stability check, the equilibrium solve and the settling phase excluded)",
+        "setup_wall_time_s": info.get("setup_wall_time_s"),
+        "compile_wall_time_s": info.get("compile_wall_time_s"),
+        "compile_note": "compiling (or loading from numba's cache) the kernels, before the time loop, on a copy of "
+                        "the run; part of setup_wall_time_s",
+        "body_timestep_s": sc.sim.body_timestep if info.get("model") else None,
+        "hydraulic_substep_s": sc.sim.hydraulic_substep, "hydraulic_integrator": sc.sim.integrator,
+        "jacobian_refresh_s": sc.sim.jacobian_refresh if sc.sim.integrator == "rosw" else None,
+        "mobility_method": info.get("mobility_method"),
+        "hydraulic_states": info["hydraulic_states"], "fidelity": sc.sim.fidelity,
+        "coupling": sc.sim.coupling if info.get("model") else "prescribed loads (rods as ODE states)",
+        "cylinders": cyl,
+        "pump": {"energy_J": e_pump, "mean_power_W": e_pump / T if T else None,
+                 "mean_supply_pressure_Pa": (float(np.trapezoid(ch["supply_pressure"], t)) / T if T
+                                             else float(ch["supply_pressure"][0])),
+                 "min_supply_pressure_Pa": float(ch["supply_pressure"].min()),
+                 "max_supply_pressure_Pa": float(ch["supply_pressure"].max())},
+        "useful": {"energy_J": books["useful_work"], "mean_power_W": books["useful_work"] / T if T else None,
+                   "positive_work_J": books["useful_work_positive"],
+                   "positive_mean_power_W": books["useful_work_positive"] / T if T else None},
+        "efficiency": {"positive_work": books["useful_work_positive"] / e_pump if e_pump > 0 else None,
+                       "absolute_work": abs_work / e_pump if e_pump > 0 else None},
+        "energy_ledger_J": {k: float(v) for k, v in books.items()},
+        "energy_balance_residual": books["relative_residual"],
+        "clamp_events": int(hs.clamps.sum()),
+        "warnings": info.get("warnings", {}),
+        "total_weight_N": info.get("total_weight_N"),
+        "stability": info.get("stability"),
+        "reference": info.get("reference"),
+    }
+    summary.update(mode.summarize(ch, info))
+    if error is not None:
+        exc = error[1]
+        summary["error"] = str(exc) if str(exc) else error[0]
+        if isinstance(exc, SimulationDiverged):
+            summary["divergence"] = {"time_s": exc.time_s, "state": exc.state, "drive": exc.drive,
+                                     "value": exc.value, "reason": exc.reason}
+    return summary
+
+
+def format_summary(s, out):
+    lines = [f"{s['scenario']} ({s['mode']}): status {s['status']}, {s['sim_time_s']:.2f} s simulated, "
+             f"{s['realtime_factor'] or 0:.2f}x real time in the time loop ({s['wall_time_s']:.1f} s wall with "
+             f"start-up), {s['hydraulic_states']} hydraulic states"]
+    if s.get("compile_wall_time_s") is not None:
+        lines.append(f"  start-up {s['setup_wall_time_s']:.1f} s, of which {s['compile_wall_time_s']:.1f} s compiling "
+                     "the kernels (numba; cached after the first run)")
+    lines.append(f"  pump: mean power {(s['pump']['mean_power_W'] or 0) / 1e3:.2f} kW, min supply "
+                 f"{s['pump']['min_supply_pressure_Pa'] / BAR:.1f} bar; efficiency (positive work) "
+                 f"{(s['efficiency']['positive_work'] or 0) * 100:.1f} %, ledger residual "
+                 f"{s['energy_balance_residual'] * 100:.3f} %")
+    rms = [c["rms_tracking_error_m"] for c in s["cylinders"].values() if c["rms_tracking_error_m"] is not None]
+    if rms:
+        lines.append(f"  tracking: worst RMS {max(rms) * 1e3:.2f} mm, worst max "
+                     f"{max(c['max_tracking_error_m'] for c in s['cylinders'].values()) * 1e3:.2f} mm")
+    ba = s.get("balance_assistance", {})
+    if ba.get("rms_N") is not None:
+        lines.append(f"  balance assistance: RMS {ba['rms_N']:.0f} N ({ba['rms_fraction_of_weight'] * 100:.1f} % of "
+                     f"the weight {s['total_weight_N']:.0f} N), peak {ba['peak_N']:.0f} N")
+    if s["warnings"]:
+        lines.append(f"  warnings: {s['warnings']}")
+    lines.append(f"  results: {out}")
+    return "\n".join(lines)
