@@ -47,6 +47,7 @@ def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0
     needed = (PAYLOAD_GEOMS if payload_kg is not None else ()) + (FOOT_GEOMS if heel_support_m else ())
     missing = [name for name in needed if spec.geom(name) is None]
     if missing:
+        _mujoco_call(path, spec.compile)  # a model MuJoCo cannot compile says so first
         raise InputError(path or SCENE_PATH, "<mjcf>", f"not an exo_mj model: no geom {', '.join(missing)}")
     if payload_kg is not None:
         if payload_kg < 0:

@@ -153,3 +153,46 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
     assert s["status"] == "interrupted" and (out / "INCOMPLETE").exists()
     data = np.load(out / "timeseries.npz")
     assert 0 < data["time"][-1] < 600.0
+
+
+def test_model_mujoco_cannot_compile_is_one_line(tmp_path):
+    bad = _write(tmp_path, '<mujoco><worldbody><body><geom type="sphere" size="-1"/></body></worldbody></mujoco>\n',
+                 "bad.xml")
+    res = exo("run", "scenarios/standup.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{bad}"')
+    _one_line_error(res, str(bad), "<mjcf>", "MuJoCo cannot load the model")
+    assert not (tmp_path / "o").exists()
+
+
+def test_model_that_is_not_an_exoskeleton_is_one_line(tmp_path):
+    plain = _write(tmp_path, '<mujoco><worldbody><body><joint/><geom size="0.1"/></body></worldbody></mujoco>\n',
+                   "plain.xml")
+    res = exo("run", "scenarios/walk.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{plain}"')
+    _one_line_error(res, str(plain), "not an exo_mj model")
+
+
+@pytest.mark.parametrize("what", ["scenario", "params"])
+def test_file_that_is_not_utf8_text_is_one_line(tmp_path, what):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('name = "Kr\xe4fte"\n'.encode("latin-1"))
+    if what == "scenario":
+        res = exo("run", str(bad), "--out", str(tmp_path / "o"))
+    else:
+        res = exo("params", str(bad))
+    _one_line_error(res, str(bad), "not UTF-8 text")
+
+
+@pytest.mark.parametrize("where", ["under_a_file", "in_proc"])
+def test_out_location_that_cannot_be_created_is_one_line(tmp_path, where):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory\n")
+    out = blocker / "run" if where == "under_a_file" else Path("/proc/exo_mj_cannot_be_here/run")
+    res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
+    _one_line_error(res, "--out", "cannot create the directory")
+    assert blocker.read_text() == "not a directory\n"  # nothing already written is touched
+
+
+def test_bench_out_that_cannot_be_created_is_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    res = exo("pump-step", "--out", str(blocker / "bench"))
+    _one_line_error(res, "cannot create the directory")
