@@ -1,0 +1,289 @@
+"""Studies (exo-mj sweep / optimize, docs/design-study.md): the same results with 1 worker, 2 workers and a Dask
+cluster; a killed sweep resumed runs each point once; the reference-solve cache is bit-identical to a fresh solve;
+bad study files are one line; the optimisation writes its files. results.csv and trials.csv end with their timing
+columns, which alone may differ between two runs: the comparisons drop them and compare every other cell as
+text (floats are written with repr, so equal text is equal bits)."""
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from exo_mj import cli
+from exo_mj import scenario as scn
+from exo_mj.study import results, sampling, spec
+
+REPO = Path(__file__).resolve().parent.parent
+SMOKE = REPO / "studies" / "smoke.toml"
+SMOKE_OPT = REPO / "studies" / "smoke_optimize.toml"
+ENV = dict(os.environ, MUJOCO_GL="egl")
+N_TIMING = len(results.TIMING_COLUMNS)
+
+
+def exo(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "exo_mj", *map(str, args)], cwd=REPO, env=ENV, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def table(path, drop_last=N_TIMING):
+    """(header, rows) of a CSV without its timing columns."""
+    header, rows = results.read_csv(path)
+    return header[:-drop_last], [r[:-drop_last] for r in rows]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The smoke sweep on 2 local workers: (output directory, results.csv without timings)."""
+    out = tmp_path_factory.mktemp("smoke") / "ref"
+    res = exo("sweep", SMOKE, "--out", out, "--workers", 2)
+    assert res.returncode == 0, res.stderr
+    return out, table(out / "results.csv")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# study files and designs (no simulation)
+# ---------------------------------------------------------------------------------------------------------------
+def _study(tmp_path, body, name="s.toml"):
+    p = tmp_path / name
+    p.write_text('[study]\nbase = "scenarios/paper_standup.toml"\nset = ["duration=0.3"]\n' + body)
+    return p
+
+
+@pytest.mark.parametrize("body, fragments", [
+    ('[vary]\n"hydraulics.pressure_setpoint" = [300e5]\n', ["vary.hydraulics.pressure_setpoint", "out of range",
+                                                            "2.1e+07"]),
+    ('[vary]\n"hydraulics.colour" = [1]\n', ["vary.hydraulics.colour", "not a scenario key"]),
+    ('[vary]\n"params.cylinder.knee.bore" = {lo = 0.03, hi = 0.02, levels = 2}\n', ["needs lo < hi"]),
+    ('[vary]\n"params.cylinder.knee.bore" = {lo = 0.02, hi = 0.03}\n', ["vary.params.cylinder.knee.bore",
+                                                                       "needs levels"]),
+    ('[vary]\n"params.cylinder.knee.bore" = [0.011]\n', ["params.cylinder.knee.rod_diameter", "smaller"]),
+    ('[vary]\nduration = [0.1]\n[sweep]\nsampling = "sobol"\n', ["sweep.sampling", "range axes"]),
+    ('[vary]\nduration = [0.1]\n[sweep]\nsampling = "random"\n', ["sweep.sampling", "one of grid, sobol, lhs"]),
+    ('[vary]\nduration = [0.1]\n[colours]\n', ["colours", "unknown table"]),
+    ('[vary]\nduration = [0.1]\n[optimize]\nobjectives = ["beauty"]\n', ["optimize.objectives", "pump.energy_J"]),
+])
+def test_bad_study_files_are_one_line(tmp_path, capsys, body, fragments):
+    p = _study(tmp_path, body)
+    cmd = "optimize" if "[optimize]" in body else "sweep"
+    extra = ["--trials", "2"] if cmd == "optimize" else []
+    assert cli.main([cmd, str(p), "--out", str(tmp_path / "out"), *extra]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {p}: "), lines
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_errors_without_traceback_and_existing_out_refused(tmp_path, capsys):
+    res = exo("sweep", tmp_path / "nope.toml", "--out", tmp_path / "o")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [f"error: {tmp_path / 'nope.toml'}: <file>: study file not found"]
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "keep.txt").write_text("precious")
+    for flags in ([], ["--resume"], ["--force"]):  # not a study directory: never touched
+        assert cli.main(["sweep", str(SMOKE), "--out", str(tmp_path / "o"), *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"error: {tmp_path / 'o'}: --out: "), err
+    assert (tmp_path / "o" / "keep.txt").read_text() == "precious"
+    p = tmp_path / "walk.toml"  # a body run's stroke is the MJCF tendon range
+    p.write_text('[study]\nbase = "scenarios/walk.toml"\n[vary]\n"params.cylinder.knee.stroke" = [0.2]\n')
+    assert cli.main(["sweep", str(p), "--out", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err
+    assert "vary.params.cylinder.knee.stroke" in err and "MJCF" in err
+
+
+def test_design_order_and_seeded_samples(tmp_path):
+    st = spec.load(_study(tmp_path, '[vary]\n"hydraulics.pressure_setpoint" = [160e5, 210e5]\n'
+                                    '"params.cylinder.knee.bore" = {lo = 0.02, hi = 0.03, levels = 3}\n'))
+    assert sampling.design(st) == [(160e5, 0.02), (160e5, 0.025), (160e5, 0.03),
+                                   (210e5, 0.02), (210e5, 0.025), (210e5, 0.03)]  # last axis fastest
+    body = ('[vary]\nduration = [0.2, 0.3]\n"params.cylinder.knee.bore" = {lo = 0.02, hi = 0.03}\n'
+            '"sim.mobility_interval" = {lo = 1, hi = 8}\n[sweep]\nsampling = "%s"\nn = 8\nseed = 3\n')
+    for method in ("sobol", "lhs"):
+        pts = sampling.design(spec.load(_study(tmp_path, body % method)))
+        again = sampling.design(spec.load(_study(tmp_path, body % method, "t.toml")))
+        assert pts == again and len(pts) == 16  # 2 list values x 8 samples, seeded
+        assert [p[0] for p in pts] == [0.2] * 8 + [0.3] * 8 and pts[:8] == [(0.2, *p[1:]) for p in pts[8:]]
+        assert all(0.02 <= p[1] <= 0.03 and isinstance(p[2], int) and 1 <= p[2] <= 8 for p in pts)
+        if method == "lhs":  # Latin hypercube: one sample in each of the 8 strata of every axis
+            assert sorted(int((p[1] - 0.02) / 0.01 * 8) for p in pts[:8]) == list(range(8))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the reference-solve cache
+# ---------------------------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_walk_solve_cache_is_bit_identical(tmp_path):
+    from exo_mj import body, motion, solve_cache
+
+    model = body.load_model(None, payload_kg=0.0, fuse_static=True)
+    args = dict(arm_swing=0.3, elbow=0.35)
+    with solve_cache.directory(tmp_path):
+        fresh = solve_cache.walk_solution(model, 1.8, **args)  # a miss: motion.solve_walk's result, stored
+        assert len(list(tmp_path.glob("walk-*.npz"))) == 1
+        cached = solve_cache.walk_solution(model, 1.8, **args)  # a hit: read back
+        ref_cached = motion.walk(model, 5e-4, 0.5, 1.8)  # walk() goes through the cache (a hit)
+    assert type(fresh) is motion.WalkSolution and cached is not fresh
+    ref_fresh = motion.walk(model, 5e-4, 0.5, 1.8, solution=fresh)
+    for name in ("pitch", "ankle_offset"):
+        a, b = getattr(fresh, name), getattr(cached, name)
+        assert type(a) is type(b) and a.extrapolate == b.extrapolate and a.axis == b.axis
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.c, b.c)
+        ph = np.linspace(-0.3, 1.3, 1001)
+        assert np.array_equal(a(ph), b(ph))
+    assert cached.info == fresh.info
+    assert np.array_equal(ref_cached.qpos, ref_fresh.qpos) and np.array_equal(ref_cached.lengths, ref_fresh.lengths)
+    # the key follows the inputs: another payload or stride is another entry
+    heavy = body.load_model(None, payload_kg=30.0, fuse_static=True)
+    assert solve_cache.solve_key("walk", heavy, {"stride_time": 1.8, **args}) != \
+        solve_cache.solve_key("walk", model, {"stride_time": 1.8, **args})
+    assert solve_cache.solve_key("walk", model, {"stride_time": 1.6, **args}) != \
+        solve_cache.solve_key("walk", model, {"stride_time": 1.8, **args})
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# sweeps
+# ---------------------------------------------------------------------------------------------------------------
+def _children(pid):
+    with contextlib.suppress(OSError):
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    return []
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with contextlib.suppress(OSError):  # a zombie is dead
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    return True
+
+
+@pytest.mark.slow
+def test_sweep_same_results_with_one_worker_and_a_dask_cluster(tmp_path, reference):
+    ref_dir, ref = reference
+    header, rows = ref
+    assert header == ["hydraulics.pressure_setpoint", "params.cylinder.knee.bore", "status", *results.CSV_METRICS,
+                      "reason", "bundle"]
+    assert [r[:3] for r in rows] == [["16000000.0", "0.022", "ok"], ["16000000.0", "0.025", "ok"],
+                                     ["21000000.0", "0.022", "ok"], ["21000000.0", "0.025", "ok"]]
+    for r in rows:  # each row is its bundle's summary
+        s = json.loads((ref_dir / r[-1] / "summary.json").read_text())
+        assert float(r[3]) == s["pump"]["energy_J"]
+        assert float(r[7]) == max(c["peak_pressure_Pa"] for c in s["cylinders"].values())
+        assert not (ref_dir / r[-1] / "plots").exists() and not (ref_dir / r[-1] / "video.mp4").exists()
+    res = exo("sweep", SMOKE, "--out", tmp_path / "one", "--workers", 1)
+    assert res.returncode == 0, res.stderr
+    assert table(tmp_path / "one" / "results.csv") == ref
+
+    sched_file = tmp_path / "scheduler.json"
+    dask = str(Path(sys.executable).with_name("dask"))
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], env=ENV, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(600):
+            if sched_file.is_file() and json.loads(sched_file.read_text() or "{}").get("address"):
+                break
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(2):
+            procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(sched_file), "--nworkers", "1",
+                                           "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"], env=ENV,
+                                          cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout=60) as c:
+            c.wait_for_workers(2, timeout=120)
+        res = exo("sweep", SMOKE, "--out", tmp_path / "dask", "--scheduler", address)
+        assert res.returncode == 0, res.stderr
+        assert f"on Dask scheduler {address}" in res.stdout
+        assert table(tmp_path / "dask" / "results.csv") == ref
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+@pytest.mark.slow
+def test_killed_sweep_resumes_and_runs_each_point_once(tmp_path, reference):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "exo_mj", "sweep", str(SMOKE), "--out", str(out), "--workers",
+                             "1"], cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers = set()
+    try:
+        deadline = time.time() + 240
+        while not list((out / "points").glob("*.json")) and time.time() < deadline and proc.poll() is None:
+            workers.update(c for c in _children(proc.pid) if c not in workers)
+            time.sleep(0.002)
+        workers.update(_children(proc.pid))
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")}
+    assert 1 <= len(before) < 4, before  # killed part-way
+    assert not (out / "results.csv").exists()
+    for _ in range(200):  # the workers die with the CLI (PR_SET_PDEATHSIG)
+        if not any(_alive(w) for w in workers):
+            break
+        time.sleep(0.05)
+    assert workers and not any(_alive(w) for w in workers)
+    res = exo("sweep", SMOKE, "--out", out)  # no --resume: refused
+    assert res.returncode == 2 and "--resume" in res.stderr
+    res = exo("sweep", SMOKE, "--out", out, "--resume", "--workers", 2)
+    assert res.returncode == 0, res.stderr
+    assert f"{len(before)} done before, {4 - len(before)} to run" in res.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")}
+    assert len(after) == 4 and all(after[k] == v for k, v in before.items())  # finished points not rerun
+    assert table(out / "results.csv") == reference[1]
+    assert not list((out / "runs").glob(".*"))  # no temporary bundle left of the killed run
+    res = exo("sweep", SMOKE, "--out", out, "--resume")  # all done: nothing runs, same results
+    assert res.returncode == 0 and "0 to run" not in res.stdout and table(out / "results.csv") == reference[1]
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")} == after
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# optimisation
+# ---------------------------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_optimize_smoke_writes_trials_pareto_and_a_runnable_best(tmp_path):
+    out = tmp_path / "opt"
+    res = exo("optimize", SMOKE_OPT, "--out", out, "--trials", 4, "--workers", 2)
+    assert res.returncode == 0, res.stderr
+    res = exo("optimize", SMOKE_OPT, "--out", out, "--trials", 6, "--workers", 2)  # resumed: 2 more
+    assert res.returncode == 0, res.stderr
+    header, rows = results.read_csv(out / "trials.csv")
+    col = {h: i for i, h in enumerate(header)}
+    assert [int(r[0]) for r in rows] == list(range(6)) and all(r[col["status"]] == "ok" for r in rows)
+    relief = 230e5  # params pump.relief_pressure of models/hydraulics.toml
+    for r in rows:  # the constraints as the study file states them, recomputed from the metrics
+        ok = float(r[col["worst_rms_tracking_m"]]) <= 2e-3 and float(r[col["peak_pressure_Pa"]]) <= relief
+        assert r[col["feasible"]] == ("true" if ok else "false")
+        assert 120e5 <= float(r[col["hydraulics.pressure_setpoint"]]) <= 210e5
+        assert r[col["params.cylinder.knee.bore"]] in ("0.022", "0.025", "0.028")
+    feasible = [r for r in rows if r[col["feasible"]] == "true"]
+    best = min(feasible, key=lambda r: float(r[col["pump.energy_J"]]))
+    assert f"best: trial {best[0]} " in res.stdout
+    assert (out / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    sc = scn.load(out / "best.toml")
+    assert sc.hydraulics.pressure_setpoint == float(best[col["hydraulics.pressure_setpoint"]])
+    assert dict(sc.params)["params.cylinder.knee.bore"] == float(best[col["params.cylinder.knee.bore"]])
+    bundle = out / best[col["bundles"]]
+    assert scn.load(bundle / "scenario.toml") == sc  # best.toml is the scenario that ran
+    # the trials depend on the study file (seed, batch), not on the workers: the same six with one worker
+    res = exo("optimize", SMOKE_OPT, "--out", tmp_path / "one", "--trials", 6, "--workers", 1)
+    assert res.returncode == 0, res.stderr
+    assert table(tmp_path / "one" / "trials.csv", 1) == table(out / "trials.csv", 1)
