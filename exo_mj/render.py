@@ -40,7 +40,8 @@ PULL_RGBA = np.array([0.10, 0.30, 0.95, 1.0])
 MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full-body shot
 
 
-def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None):
+def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,
+               shadows=False):
     """Render a saved run to an MP4 video.
 
     Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
@@ -55,6 +56,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         fps: frames per second of video time, which equals simulated time.
         strip: draw the strip chart in the bottom quarter of the frame.
         progress: optional callable(frames_done, frames_total), called after each frame.
+        shadows: draw shadows and the floor reflection. Off by default: with software OpenGL (no GPU) they make a
+            frame about 4x slower (measured 3.2 s against 0.7 s per 1280x540 view on this 2-core VM under load,
+            benchmarks/README.md), for no information about the motion.
 
     Returns:
         Path of the written video. It appears only when complete (temp file + os.replace).
@@ -124,6 +128,8 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
                     # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
                     mujoco.mj_forward(model, data)
                     renderer.update_scene(data, camera=camera, scene_option=opt)
+                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = shadows
                     if cyl_forces is not None:
                         rgbas = [_force_rgba(np.interp(t, run.time, f) / force_scale) for f in cyl_forces]
                         body.add_cylinder_geoms(model, data, renderer.scene, barrel_rgbas=rgbas)

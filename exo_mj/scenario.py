@@ -140,6 +140,7 @@ class Video(_Section):
     fps: int = key(30, "1/s", 1, 240)
     width: int = key(1280, "px", 16, 3840)
     height: int = key(720, "px", 16, 2160)
+    shadows: bool = key(False, doc="shadows and floor reflection (about 4x slower with software OpenGL)")
 
 
 #: Section name -> its dataclass, in file order.
