@@ -3,14 +3,15 @@
 * coupled: scenarios/standup.toml as `exo-mj run` does it (full hydraulics, mobility coupling), recording on;
 * MuJoCo only: the same model with the 10 tendon motors turned into MuJoCo's built-in position actuators
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep.
-Prints the best real-time factors of --repeats alternating pairs and their ratio (and every pair); --json prints one
-JSON object. --profile adds where one body step's time goes, each part timed alone at the same state.
-Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile]
+Prints the median real-time factors of --repeats alternating pairs and their ratio (and every pair), for the
+stand-up and (under "walk") two strides of the walk; --json prints one JSON object. --profile adds where one body step's time goes, each part timed alone at the same state.
+Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--repeats N] [--no-walk]
 """
 
 import argparse
 import json
 import os
+import statistics
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -91,25 +92,35 @@ def breakdown(sc, n=2000):
     return out
 
 
+def measure(sc, repeats):
+    """Median real-time factors of ``repeats`` alternating coupled / MuJoCo-only pairs of the scenario ``sc``, after
+    one warm-up run (numba cache, MuJoCo), and every pair."""
+    coupled(sc)
+    pairs = []
+    for _ in range(repeats):  # alternate, so the VM's load drifts hit both alike
+        rtf, info = coupled(sc)
+        pairs.append((rtf, mujoco_only(sc)))
+    rtf = statistics.median(p[0] for p in pairs)
+    rtf_mj = statistics.median(p[1] for p in pairs)
+    return {"realtime_factor": rtf, "mujoco_only_realtime_factor": rtf_mj, "ratio_to_mujoco_only": rtf / rtf_mj,
+            "realtime_factor_all_runs": [p[0] for p in pairs], "mujoco_only_all_runs": [p[1] for p in pairs],
+            "ratio_per_pair": [p[0] / p[1] for p in pairs], "duration_s": sc.duration,
+            "body_timestep_s": sc.sim.body_timestep, "hydraulic_substep_s": sc.sim.hydraulic_substep,
+            "hydraulic_integrator": sc.sim.integrator, "setup_wall_time_s": info["setup_wall_time_s"],
+            "compile_wall_time_s": info["compile_wall_time_s"]}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--profile", action="store_true", help="add the per-part breakdown of one body step")
-    ap.add_argument("--repeats", type=int, default=3, help="coupled / MuJoCo-only pairs, alternating")
+    ap.add_argument("--repeats", type=int, default=5, help="coupled / MuJoCo-only pairs, alternating (median)")
+    ap.add_argument("--no-walk", action="store_true", help="the stand-up only")
     args = ap.parse_args()
     sc = scn.load("scenarios/standup.toml")
-    coupled(sc)  # warm-up: numba cache, MuJoCo
-    pairs = []
-    for _ in range(args.repeats):  # alternate, so the VM's load drifts hit both alike
-        rtf, info = coupled(sc)
-        pairs.append((rtf, mujoco_only(sc)))
-    rtf = max(p[0] for p in pairs)
-    rtf_mj = max(p[1] for p in pairs)
-    out = {"realtime_factor": rtf, "mujoco_only_realtime_factor": rtf_mj, "ratio_to_mujoco_only": rtf / rtf_mj,
-           "realtime_factor_all_runs": [p[0] for p in pairs], "mujoco_only_all_runs": [p[1] for p in pairs],
-           "ratio_per_pair": [p[0] / p[1] for p in pairs],
-           "body_timestep_s": sc.sim.body_timestep, "hydraulic_substep_s": sc.sim.hydraulic_substep,
-           "hydraulic_integrator": sc.sim.integrator, "setup_wall_time_s": info["setup_wall_time_s"]}
+    out = measure(sc, args.repeats)
+    if not args.no_walk:
+        out["walk"] = measure(scn.load("scenarios/walk.toml", ["duration=3.6"]), args.repeats)  # two strides
     if args.profile:
         out["breakdown_us_per_body_step"] = breakdown(sc)
     print(json.dumps(out, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
