@@ -190,8 +190,18 @@ def test_production_integrator_and_merson_agree_on_a_short_paper_standup(tmp_pat
     
 
 def test_run_set_and_fingerprint_scope():
-    """15 simulations in all; the report's own code (exo_mj/paper, cli.py) is not fingerprinted."""
-    assert paper_runs.run_count() == 15
+    """23 simulations in all (8 of them the paper's proposal); the report's own code (exo_mj/paper, cli.py) is not
+    fingerprinted."""
+    assert paper_runs.run_count() == 23
+    plan = paper_runs.report_plan()
+    assert len(plan) == 23 and list(plan)[:len(paper_runs.RUNS)] == list(paper_runs.RUNS)
+    proposal = {n: v for n, v in plan.items() if n.startswith("proposal/")}
+    assert len(proposal) == 8
+    assert plan["proposal/walk_load_sensing_direct_drive"] == (
+        "scenarios/walk.toml", ['hydraulics.pressure_control="load_sensing"', 'hydraulics.valve_type="direct_drive"'])
+    assert plan["proposal/paper_standup_load_sensing"] == (
+        "scenarios/paper_standup.toml", ['hydraulics.pressure_control="load_sensing"'])
+    assert paper_runs.proposal_run_name("paper_walk", "constant") == "paper_walk"  # the report's own run
     assert paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "paper" / "metrics.py")
     assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "runner.py")
     assert not paper_runs._is_report_code(paper_runs.REPO / "exo_mj" / "hydraulics" / "model.py")
@@ -204,3 +214,114 @@ def test_integrator_agreement_refuses_runs_without_cylinders(synthetic):
     a.cylinders = []
     with pytest.raises(AssertionError):
         metrics.integrator_agreement(a, load_run(runs / "paper_standup"))
+
+
+# =============================================================================================================
+# the paper's proposal: constant pressure, load sensing, load sensing + direct-drive valves
+# =============================================================================================================
+LS_SUPPLY_PA = 120e5
+#: variant -> (pump power W, summary pump.mean_supply_pressure_Pa or None (channel mean), ledger shares)
+VARIANT_BUNDLES = {
+    "load_sensing": (2500.0, LS_SUPPLY_PA, {"throttling_PA": 0.3, "throttling_BT": 0.1, "pilot_loss": 0.15}),
+    "load_sensing_direct_drive": (2000.0, LS_SUPPLY_PA, {"throttling_PA": 0.35, "throttling_BT": 0.1,
+                                                         "pilot_loss": 0.0}),
+}
+
+
+def _variant_bundle(runs, base, variant):
+    """A synthetic bundle of ``variant`` of ``base`` (the paper_standup fixture's signals, less pump power)."""
+    power, supply, shares = VARIANT_BUNDLES[variant]
+    e = power * T_END
+    pos = 10 * 100.0 * PERIOD / math.pi  # the positive half of _rise_power on 10 cylinders, J
+    pump = {"energy_J": e, "mean_power_W": power, "min_supply_pressure_Pa": supply,
+            "max_supply_pressure_Pa": supply, "mean_supply_pressure_Pa": supply}
+    ledger = {"pump_energy": e, "useful_work": 0.0, "useful_work_positive": pos,
+              **{k: f * e for k, f in shares.items()}}
+    name = paper_runs.proposal_run_name(base, variant)
+    _bundle(runs / name, _prescribed_force, lambda t: np.full_like(t, power), _rise_power,
+            summary_extra={"pump": pump, "energy_ledger_J": ledger,
+                           "efficiency": {"positive_work": pos / e, "absolute_work": None}})
+    return name
+
+
+def _variant_records(runs):
+    names = ["paper_standup"] + [_variant_bundle(runs, "paper_standup", v) for v in VARIANT_BUNDLES]
+    return {n: paper.record_for(n, runs / n) for n in names}
+
+
+def test_pressure_control_section_from_synthetic_runs(synthetic):
+    out, runs = synthetic
+    comp = paper.build_report(out, _variant_records(runs))
+    on_disk = json.loads((out / "comparison.json").read_text())
+    pc = on_disk["pressure_control"]
+    assert set(pc) == {"paper_standup", "paper_walk", "standup", "walk"}
+    keys = {"pump_energy_J", "efficiency_positive_work", "mean_supply_pressure_Pa", "worst_rms_tracking_m",
+            "worst_max_tracking_m", "mean_pump_power_W", "pilot_share", "status"}
+    for mode in pc:
+        assert set(pc[mode]) == {"constant", "load_sensing", "load_sensing_direct_drive"}
+        assert all(keys <= set(v) for v in pc[mode].values())
+
+    d = pc["paper_standup"]
+    c, ls, dd = d["constant"], d["load_sensing"], d["load_sensing_direct_drive"]
+    assert c["status"] == ls["status"] == dd["status"] == "ok"
+    assert c["run"].endswith("paper_standup") and ls["run"].endswith("proposal/paper_standup_load_sensing")
+    s_const = json.loads((runs / "paper_standup" / "summary.json").read_text())
+    assert c["pump_energy_J"] == pytest.approx(s_const["pump"]["energy_J"])
+    assert c["efficiency_positive_work"] == pytest.approx(s_const["efficiency"]["positive_work"])
+    assert c["mean_supply_pressure_Pa"] == pytest.approx(210e5)  # no summary value: the channel's time mean
+    assert ls["mean_supply_pressure_Pa"] == pytest.approx(LS_SUPPLY_PA)  # the summary's value
+    assert c["pilot_share"] == pytest.approx(0.2) and ls["pilot_share"] == pytest.approx(0.15)
+    assert dd["pilot_share"] == 0.0
+    assert ls["pump_energy_J"] == pytest.approx(2500.0 * T_END) and ls["mean_pump_power_W"] == 2500.0
+    assert dd["efficiency_positive_work"] == pytest.approx(10 * 100.0 * PERIOD / math.pi / (2000.0 * T_END))
+    assert c["worst_rms_tracking_m"] == pytest.approx(1e-3) and c["worst_max_tracking_m"] == pytest.approx(2e-3)
+    assert c["mean_highest_chamber_pressure_Pa"] == pytest.approx(109e5)  # the highest p_a of the synthetic runs
+    assert ls["shares"]["meter_in"] == pytest.approx(0.3) and ls["shares"]["meter_out"] == pytest.approx(0.1)
+    for mode in ("paper_walk", "standup", "walk"):  # no runs given: missing, numbers None
+        assert {v["status"] for v in pc[mode].values()} == {"missing"}
+        assert all(v[k] is None for v in pc[mode].values() for k in keys - {"status"})
+
+    # the sentences are computed from these numbers and name the runs behind them
+    texts = {f["topic"]: f for f in on_disk["pressure_control_findings"] if f["mode"] == "paper_standup"}
+    assert set(texts) >= {"levels", "step_load_sensing", "step_load_sensing_direct_drive", "remaining"}
+    step = texts["step_load_sensing"]["text"]
+    assert f"{c['efficiency_positive_work'] * 100:.1f} % -> {ls['efficiency_positive_work'] * 100:.1f} %" in step
+    assert "210.0 bar -> 120.0 bar" in step and "highest chamber pressure of 109.0 bar" in step
+    assert "pilot share 20.0 % -> 15.0 %" in step and "toward the paper's 50 %" in step
+    assert "pilot share 15.0 % -> 0.0 %" in texts["step_load_sensing_direct_drive"]["text"]
+    rem = texts["remaining"]["text"]
+    assert "load sensing + direct-drive valves" in rem and "35.0 % into meter-in throttling" in rem
+    assert "11.0 bar above the highest chamber pressure" in rem
+    assert texts["remaining"]["backed_by"] == [dd["run"]]
+
+    md = (out / "report.md").read_text()
+    assert "## The paper's proposal, tried" in md
+    assert md.index("## The paper's proposal, tried") < md.index("## Table A")
+    assert "| paper_standup | load sensing | ok |" in md and "| walk | load sensing | missing | n/a |" in md
+    assert step in md
+    assert "<h2>The paper&#x27;s proposal, tried</h2>" in (out / "report.html").read_text()
+    assert comp["runs"]["proposal/paper_standup_load_sensing"]["status"] == "ok"  # listed among the runs
+
+
+def test_pressure_control_section_when_the_variant_runs_failed(synthetic):
+    """Older code without the scenario keys: the variant runs fail to load; the report still builds, reads n/a
+    and gives the status and error."""
+    out, runs = synthetic
+    err = "InputError: unknown key hydraulics.pressure_control"
+    recs = {n: paper.record_for(n, runs / n) for n in ("paper_standup", "standup")}
+    for v in ("load_sensing", "load_sensing_direct_drive"):
+        n = paper_runs.proposal_run_name("paper_standup", v)
+        recs[n] = {"name": n, "scenario": "scenarios/paper_standup.toml", "set": paper_runs.PROPOSAL_VARIANTS[v],
+                   "path": str(runs / n), "reused": False, "error": err, "wall_s": 0.0, "status": "failed"}
+    comp = paper.build_report(out, recs)
+    d = comp["pressure_control"]["paper_standup"]
+    assert d["constant"]["status"] == "ok" and d["constant"]["efficiency_positive_work"] is not None
+    assert d["load_sensing"]["status"] == "failed" and d["load_sensing"]["error"] == err
+    assert d["load_sensing"]["efficiency_positive_work"] is None and d["load_sensing"]["pilot_share"] is None
+    topics = [f["topic"] for f in comp["pressure_control_findings"] if f["mode"] == "paper_standup"]
+    assert "step_load_sensing" not in topics and topics.count("run_failed") == 2
+    assert "remaining" in topics  # what the constant-pressure run loses
+    md = (out / "report.md").read_text()
+    assert "| paper_standup | load sensing | failed | n/a | n/a |" in md
+    assert f"run failed ({err})" in md
+    assert "## Table A" in md and "## Runs" in md

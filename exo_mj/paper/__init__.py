@@ -1,8 +1,9 @@
 """``exo-mj paper``: our runs against what the paper (Borovin, Kostyuk, Seet 2004) states.
 
 Runs (or, with ``reuse``, loads) the four scenarios paper_standup, paper_walk, standup and walk into
-``OUT/runs/<name>``, plus an RK-Merson twin of paper_standup and a sweep of the pump regulator setting (15 runs in
-all, :func:`exo_mj.paper.runs.run_count`), then writes ``OUT/report.md``, ``OUT/report.html`` (self-contained),
+``OUT/runs/<name>``, plus an RK-Merson twin of paper_standup, a sweep of the pump regulator setting and each of
+the four with a load-sensing pump and with load sensing plus direct-drive valves (23 runs in all,
+:func:`exo_mj.paper.runs.run_count`), then writes ``OUT/report.md``, ``OUT/report.html`` (self-contained),
 ``OUT/comparison.json`` and ``OUT/figures/*.png``.
 
 Every number of the report is computed from the saved run bundles (:func:`exo_mj.runio.load_run`), never from
@@ -10,7 +11,7 @@ in-memory simulator objects, so a report can be rebuilt from ``OUT/runs`` alone 
 
 Modules: :mod:`~exo_mj.paper.runs` (which runs, making or reusing them, provenance), :mod:`~exo_mj.paper.metrics`
 (the numbers and their conventions), :mod:`~exo_mj.paper.figures`, :mod:`~exo_mj.paper.document` (explanations,
-report text, markdown / html).
+report text, markdown / html), :mod:`~exo_mj.paper.proposal` (the section "The paper's proposal, tried").
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from exo_mj.paper.document import REPORT_TITLE, explanations, headline, render_h
 from exo_mj.paper.figures import write_figures
 from exo_mj.paper.metrics import (INTEGRATOR_LIMIT, LOAD_SKIP_S, TRACKING_LIMIT_M, findings, integrator_agreement,
                                   mode_tables, sweep_tables)
+from exo_mj.paper.proposal import pressure_control_table, proposal_blocks, proposal_findings
 from exo_mj.paper.runs import (complete_records, ensure_all_runs, load_completed_run, log, record_for,
                                source_fingerprint, valve_step, write_text_atomic)
 from exo_mj.runio import json_default
@@ -75,9 +77,10 @@ def _conventions():
 
 
 def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, fingerprint=None):
-    """Write the report from saved runs. ``recs``: run name -> record (keys of :data:`exo_mj.paper.runs.RUNS`;
-    missing names count as not run); ``sweep_recs``: base run -> {setting bar: record}; ``valve``:
-    :func:`exo_mj.paper.runs.valve_step` data or None; ``t_start``: time.perf_counter() at the start (s).
+    """Write the report from saved runs. ``recs``: run name -> record (keys of :data:`exo_mj.paper.runs.RUNS` and
+    the proposal runs ``proposal/<run>_<variant>``; missing names count as not run); ``sweep_recs``: base run ->
+    {setting bar: record}; ``valve``: :func:`exo_mj.paper.runs.valve_step` data or None; ``t_start``:
+    time.perf_counter() at the start (s).
     Returns the comparison dict (the content of comparison.json)."""
     t_start = time.perf_counter() if t_start is None else t_start
     out = Path(out_dir)
@@ -94,19 +97,22 @@ def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, finge
     modes, loads = mode_tables(data, recs)
     ia = _integrator_comparison(data, runs_rel)
     figs = write_figures(fig_dir, data, recs, sweeps, valve)
+    pressure_control = pressure_control_table(data, recs, rel)
     comp = {"modes": modes, "loads": loads, "integrator_agreement": ia, "sweeps": sweeps,
             "findings": findings({m: {"prescribed": modes[m]["prescribed"], "body": modes[m]["body"]}
                                   for m in modes}),
             "explanations": explanations(modes, loads, sweeps, runs_rel, valve,
                                          {n: r["path"] for n, r in recs.items()}),
             "valve_step": valve,
+            "pressure_control": pressure_control,
+            "pressure_control_findings": proposal_findings(pressure_control),
             "runs": {n: {**r, "path_rel": runs_rel[n]} for n, r in recs.items()},
             "sweep_runs": {b: {str(p): {**r, "path_rel": rel(r["path"])} for p, r in d.items()}
                            for b, d in (sweep_recs or {}).items()},
             "source_fingerprint": fingerprint,
             "conventions": _conventions()}
     comp["wall_time_s"] = time.perf_counter() - t_start
-    blocks = report_blocks(comp, figs)
+    blocks = report_blocks(comp, figs, proposal_blocks(comp))
     write_text_atomic(out / "report.md", render_markdown(blocks))
     write_text_atomic(out / "report.html", render_html(blocks, out, REPORT_TITLE))
     write_text_atomic(out / "comparison.json", json.dumps(comp, indent=2, default=json_default, allow_nan=True))

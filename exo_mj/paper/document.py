@@ -544,8 +544,10 @@ def _runs_blocks(comp):
             ("p", f"Report built in {comp['wall_time_s']:.0f} s.")]
 
 
-def report_blocks(comp, figs):
-    """The report as blocks, from the comparison dict (comparison.json) and the figures written (key -> path)."""
+def report_blocks(comp, figs, proposal=()):
+    """The report as blocks, from the comparison dict (comparison.json) and the figures written (key -> path);
+    ``proposal``: the blocks of "The paper's proposal, tried" (:func:`exo_mj.paper.proposal.proposal_blocks`),
+    placed after the regulator sweep."""
     return (_intro_blocks(comp) + _findings_blocks(comp) + _table_b_blocks(comp, figs)
-            + _differences_blocks(comp, figs) + _table_a_blocks(comp, figs) + _integrator_blocks(comp)
+            + _differences_blocks(comp, figs) + list(proposal) + _table_a_blocks(comp, figs) + _integrator_blocks(comp)
             + _valve_blocks(comp, figs) + _runs_blocks(comp))

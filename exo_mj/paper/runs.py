@@ -7,7 +7,9 @@ A run is a results bundle ``RUNS_DIR/<name>`` (``summary.json`` + ``timeseries.n
 ``source_fingerprint`` and ``stale``.
 
 The whole set is :data:`RUNS` (5 runs) plus the pump-regulator sweep :data:`SWEEP_BAR` (10 more settings;
-the 210 bar point of each sweep is its base run): :func:`run_count` = 15 simulations.
+the 210 bar point of each sweep is its base run) plus the paper's proposal :data:`PROPOSAL_VARIANTS` for each of
+:data:`PROPOSAL_MODES` (8 more: the constant-pressure variant is the mode's own run): :func:`run_count` = 23
+simulations (:func:`report_plan`).
 
 :func:`simulate_scenarios` is the only function that runs scenarios: the new runs go, in parallel, to local worker
 processes of the study engine (:mod:`exo_mj.study.engine`, the engine of ``exo-mj sweep``).
@@ -46,14 +48,45 @@ BASE_SETPOINT_BAR = 210
 #: pump regulator settings of the sweep per base run, bar (BASE_SETPOINT_BAR = the base run itself)
 SWEEP_BAR = {"paper_standup": (210, 160, 140, 120, 100), "paper_walk": (210, 160, 120, 100, 80, 60, 40)}
 SWEEP_RUNS = tuple(SWEEP_BAR)
+#: the paper's proposal: pump pressure control and valve type, variant -> --set overrides ("constant": the
+#: report's own constant-pressure run of the mode)
+PROPOSAL_VARIANTS = {
+    "constant": [],
+    "load_sensing": ['hydraulics.pressure_control="load_sensing"'],
+    "load_sensing_direct_drive": ['hydraulics.pressure_control="load_sensing"', 'hydraulics.valve_type="direct_drive"'],
+}
+#: the runs of :data:`RUNS` tried with every variant of :data:`PROPOSAL_VARIANTS`
+PROPOSAL_MODES = ("paper_standup", "paper_walk", "standup", "walk")
 #: file in RUNS_DIR: run name -> {source_fingerprint, written} of the code that made the bundle
 MANIFEST = "paper-manifest.json"
 
 
 def run_count():
-    """Number of simulations a full ``exo-mj paper`` makes: the base runs plus the sweep settings other than
-    :data:`BASE_SETPOINT_BAR` (15)."""
-    return len(RUNS) + sum(sum(1 for p in bars if p != BASE_SETPOINT_BAR) for bars in SWEEP_BAR.values())
+    """Number of simulations a full ``exo-mj paper`` makes: the base runs, the sweep settings other than
+    :data:`BASE_SETPOINT_BAR` and the proposal variants other than the constant-pressure one (23)."""
+    return (len(RUNS) + sum(sum(1 for p in bars if p != BASE_SETPOINT_BAR) for bars in SWEEP_BAR.values())
+            + len(PROPOSAL_MODES) * sum(1 for sets in PROPOSAL_VARIANTS.values() if sets))
+
+
+def proposal_run_name(base, variant):
+    """Bundle name, relative to RUNS_DIR, of ``variant`` (:data:`PROPOSAL_VARIANTS`) of run ``base``: the base
+    run itself for the variant without overrides."""
+    return f"proposal/{base}_{variant}" if PROPOSAL_VARIANTS[variant] else base
+
+
+def report_plan():
+    """Every run of a full ``exo-mj paper``: name -> (scenario file relative to the repository, --set overrides),
+    :data:`RUNS` first, then the sweep points, then the proposal variants (:func:`run_count` entries)."""
+    plan = dict(RUNS)
+    for base in SWEEP_RUNS:
+        for p in SWEEP_BAR[base]:
+            if p != BASE_SETPOINT_BAR:
+                plan[sweep_run_name(base, p)] = (RUNS[base][0], [f"hydraulics.pressure_setpoint={p * BAR:.1f}"])
+    for base in PROPOSAL_MODES:
+        for variant, sets in PROPOSAL_VARIANTS.items():
+            plan.setdefault(proposal_run_name(base, variant), (RUNS[base][0], RUNS[base][1] + sets))
+    assert len(plan) == run_count(), (len(plan), run_count())
+    return plan
 
 
 def mode_of_run(name):
@@ -227,16 +260,13 @@ def ensure_run(name, scenario, sets, runs_dir, reuse=False, progress=True, finge
 
 
 def ensure_all_runs(runs_dir, reuse=False, progress=True, fingerprint=None, workers=None):
-    """Make (or reuse) every run of :data:`RUNS` and :data:`SWEEP_BAR` in ``runs_dir``, the new ones in parallel
-    on ``workers`` local processes (default: the cores).
-    Returns (records: run name -> record, sweep records: base run -> {setting bar: record})."""
-    plan = dict(RUNS)
-    for base in SWEEP_RUNS:
-        for p in SWEEP_BAR[base]:
-            if p != BASE_SETPOINT_BAR:
-                plan[sweep_run_name(base, p)] = (RUNS[base][0], [f"hydraulics.pressure_setpoint={p * BAR:.1f}"])
+    """Make (or reuse) every run of :func:`report_plan` in ``runs_dir``, the new ones in parallel on ``workers``
+    local processes (default: the cores).
+    Returns (records: run name -> record, for :data:`RUNS` and the proposal runs ``proposal/...``, sweep records:
+    base run -> {setting bar: record})."""
+    plan = report_plan()
     made = make_runs(plan, runs_dir, reuse, progress, fingerprint, workers)
-    recs = {n: made[n] for n in RUNS}
+    recs = {n: made[n] for n in RUNS} | {n: r for n, r in made.items() if n.startswith("proposal/")}
     sweep_recs = {base: {p: recs[base] if p == BASE_SETPOINT_BAR else made[sweep_run_name(base, p)]
                          for p in SWEEP_BAR[base]} for base in SWEEP_RUNS}
     assert len(made) == run_count(), (len(made), run_count())
