@@ -90,22 +90,30 @@ def _code_digest():
     return h.hexdigest()
 
 
-def solve_key(kind, model, args):
-    """The cache key (64 hex) of solve ``kind`` on ``model`` with the arguments ``args`` (a dict)."""
+def solve_key(kind, inputs):
+    """The cache key (64 hex) of solve ``kind`` with ``inputs`` (name -> numpy array or value with an exact
+    ``repr``; a compiled MuJoCo model goes in as :func:`model_digest`), plus the solver code."""
     h = hashlib.sha256(kind.encode())
-    h.update(model_digest(model).encode())
     h.update(_code_digest().encode())
-    h.update(repr(sorted(args.items())).encode())
+    for name in sorted(inputs):
+        v = inputs[name]
+        h.update(name.encode() + b"\0")
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v)
+            h.update(f"{a.dtype.str}:{a.shape}".encode() + a.tobytes())
+        else:
+            h.update(repr(v).encode())
+        h.update(b"\0")
     return h.hexdigest()
 
 
-def cached(kind, model, args, solve, encode, decode):
-    """``solve()`` through the cache: ``decode(arrays)`` of the stored entry, or the fresh result (then stored as
-    ``encode(result)``, a dict of arrays). ``args`` are the solve's arguments (they go into the key)."""
+def cached(kind, inputs, solve, encode, decode):
+    """``solve()`` through the cache: ``decode(arrays)`` of the stored entry of (``kind``, ``inputs``; see
+    :func:`solve_key`), or the fresh result, then stored as ``encode(result)`` (a dict of arrays)."""
     where = cache_dir()
     if where is None:
         return solve()
-    path = where / f"{kind}-{solve_key(kind, model, args)[:40]}.npz"
+    path = where / f"{kind}-{solve_key(kind, inputs)[:40]}.npz"
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -156,6 +164,6 @@ def walk_solution(model, stride_time=1.6, **kwargs):
     breakpoints and coefficients of the fresh solve."""
     from exo_mj import motion
 
-    args = {"stride_time": stride_time, **kwargs}
-    return cached("walk", model, args, lambda: motion.solve_walk(model, stride_time, **kwargs), _encode_walk,
+    inputs = {"model": model_digest(model), "stride_time": stride_time, **kwargs}
+    return cached("walk", inputs, lambda: motion.solve_walk(model, stride_time, **kwargs), _encode_walk,
                   _decode_walk)

@@ -142,10 +142,11 @@ def test_walk_solve_cache_is_bit_identical(tmp_path):
     assert np.array_equal(ref_cached.qpos, ref_fresh.qpos) and np.array_equal(ref_cached.lengths, ref_fresh.lengths)
     # the key follows the inputs: another payload or stride is another entry
     heavy = body.load_model(None, payload_kg=30.0, fuse_static=True)
-    assert solve_cache.solve_key("walk", heavy, {"stride_time": 1.8, **args}) != \
-        solve_cache.solve_key("walk", model, {"stride_time": 1.8, **args})
-    assert solve_cache.solve_key("walk", model, {"stride_time": 1.6, **args}) != \
-        solve_cache.solve_key("walk", model, {"stride_time": 1.8, **args})
+    key = solve_cache.solve_key("walk", {"model": solve_cache.model_digest(model), "stride_time": 1.8, **args})
+    assert key != solve_cache.solve_key("walk", {"model": solve_cache.model_digest(heavy), "stride_time": 1.8,
+                                                 **args})
+    assert key != solve_cache.solve_key("walk", {"model": solve_cache.model_digest(model), "stride_time": 1.6,
+                                                 **args})
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -1,0 +1,104 @@
+"""Study throughput: points per second of one sweep with 1 and 2 local worker processes and through a local Dask
+cluster (2 worker processes, 1 thread each), measured in one run, and the start-up share of a run in a sweep
+(setup_wall_time_s / wall time of the run in its worker) for the paper's stand-up and for the walk with the
+reference-solve cache warm and off.
+
+Each measurement is a whole `exo_mj.study.sweep.sweep` call into a fresh directory: worker start, every run, the
+records and results.csv; the Dask cluster is started before its clock starts (its workers import exo_mj at their
+first run, as local workers do). The numba kernels are compiled before anything is timed.
+Usage: .venv/bin/python benchmarks/bench_sweep.py [--json] [--points N] [--duration S]
+"""
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from exo_mj.study import results, sweep  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def study_file(folder, name, base, sets, vary, solve_cache="study"):
+    p = Path(folder) / f"{name}.toml"
+    lines = [f'[study]\nname = "{name}"\nbase = "{base}"\nset = {json.dumps(sets)}\nsolve_cache = "{solve_cache}"',
+             "[vary]"] + [f'"{k}" = {json.dumps(v)}' for k, v in vary.items()]
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def timed_sweep(study, out, **kw):
+    t0 = time.perf_counter()
+    code, counts = sweep.sweep(study, out, progress=False, **kw)
+    wall = time.perf_counter() - t0
+    assert code == 0 and counts == {"ok": sum(counts.values())}, counts
+    header, rows = results.read_csv(Path(out) / "results.csv")
+    col = {h: i for i, h in enumerate(header)}
+    shares = [float(r[col["setup_wall_time_s"]]) / float(r[col["wall_time_s"]]) for r in rows]
+    return wall, len(rows), shares
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--points", type=int, default=12, help="points of the throughput sweep (paper_standup)")
+    ap.add_argument("--duration", type=float, default=3.0, help="simulated time per point, s")
+    ap.add_argument("--walk-duration", type=float, default=7.2, help="simulated time per walk point, s")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_sweep-"))
+    n = args.points
+    setpoints = [round(210e5 - 80e5 * k / max(n - 1, 1), 1) for k in range(n)]
+    st = study_file(tmp, "throughput", "scenarios/paper_standup.toml", [f"duration={args.duration}"],
+                    {"hydraulics.pressure_setpoint": setpoints})
+    warm = study_file(tmp, "warm", "scenarios/paper_standup.toml", ["duration=0.05"],
+                      {"hydraulics.pressure_setpoint": [210e5]})
+    timed_sweep(warm, tmp / "warm", workers=1)  # compiles the kernels (numba cache) if needed: not timed
+
+    out = {"cores": len(os.sched_getaffinity(0)), "points": n, "duration_s": args.duration}
+    wall1, _, share_ps = timed_sweep(st, tmp / "w1", workers=1)
+    wall2, _, _ = timed_sweep(st, tmp / "w2", workers=2)
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        walld, _, _ = timed_sweep(st, tmp / "dask", scheduler=cluster.scheduler_address)
+    same = results.read_csv(tmp / "w1" / "results.csv")[1] and all(
+        [r[:-2] for r in results.read_csv(tmp / d / "results.csv")[1]]
+        == [r[:-2] for r in results.read_csv(tmp / "w1" / "results.csv")[1]] for d in ("w2", "dask"))
+    out["throughput_points_per_s"] = {"local_1": n / wall1, "local_2": n / wall2, "dask_local_2": n / walld}
+    out["ratio_local_2_over_local_1"] = wall1 / wall2
+    out["ratio_dask_over_local_2"] = wall2 / walld
+    out["results_identical_non_timing_columns"] = bool(same)
+
+    walk_sets = [f"duration={args.walk_duration}"]
+    gains = {"hydraulics.loop_gain": [13.0, 15.0, 17.0, 19.0]}
+    cached = study_file(tmp, "walk_cached", "scenarios/walk.toml", walk_sets, gains)
+    off = study_file(tmp, "walk_off", "scenarios/walk.toml", walk_sets, gains, solve_cache="off")
+    timed_sweep(study_file(tmp, "walk_fill", "scenarios/walk.toml", ["duration=0.05"], {"hydraulics.loop_gain":
+                [15.0]}), tmp / "walk_cached", workers=1)  # fills DIR/cache with the walk's solve: not timed
+    wall_c, _, share_c = timed_sweep(cached, tmp / "walk_cached", workers=2, force=True)
+    wall_o, _, share_o = timed_sweep(off, tmp / "walk_off", workers=2)
+    out["startup_share_median"] = {"paper_standup": statistics.median(share_ps),
+                                   "walk_solve_cached": statistics.median(share_c),
+                                   "walk_solve_cache_off": statistics.median(share_o)}
+    out["walk_sweep_wall_s"] = {"solve_cached": wall_c, "solve_cache_off": wall_o, "points": 4,
+                                "duration_s": args.walk_duration}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return
+    t = out["throughput_points_per_s"]
+    print(f"{n} points of paper_standup ({args.duration} s each): 1 worker {t['local_1']:.3f}, 2 workers "
+          f"{t['local_2']:.3f}, Dask 2 workers {t['dask_local_2']:.3f} points/s; 2 workers / 1 = "
+          f"{out['ratio_local_2_over_local_1']:.2f}x, Dask / local 2 = {out['ratio_dask_over_local_2']:.2f}")
+    s = out["startup_share_median"]
+    print(f"start-up share per run (median): paper_standup {s['paper_standup']:.1%}, walk {s['walk_solve_cached']:.1%}"
+          f" with the solve cache, {s['walk_solve_cache_off']:.1%} without")
+
+
+if __name__ == "__main__":
+    main()
