@@ -63,11 +63,17 @@ class CoupledSimulation:
             the model allows it, else "fd").
         integrator: hydraulic fixed-step method, "rosw" (ROS34PW2, default) or "rk4" (see ``HydraulicSystem.step``).
         jacobian_refresh: largest age (s) of the hydraulics' block Jacobian (Rosenbrock-W), None: its default.
+        valve_type: the drives' servo valve, a key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES`.
+
+    Attribute ``pressure_law``: None (the setting stays where it is) or a law of
+    :data:`exo_mj.hydraulics.pressure_control.PRESSURE_LAWS`, updated once per body step (the control rate), after
+    the rod sync and before the hydraulic sub-steps.
     """
 
     def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
                  balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None,
-                 mobility_interval=4, mobility_method="auto", integrator="rosw", jacobian_refresh=None):
+                 mobility_interval=4, mobility_method="auto", integrator="rosw", jacobian_refresh=None,
+                 valve_type="nozzle_flapper"):
         self.model = model
         model.opt.timestep = dt
         self.data = mujoco.MjData(model)
@@ -81,7 +87,8 @@ class CoupledSimulation:
         if not np.array_equal(self.act, np.arange(10)):
             raise ValueError("actuators must be in drive order (constants.CYLINDERS)")
         self.hs = HydraulicSystem(params, drive_types=[C.CYLINDER_TYPE[n] for n in C.CYLINDERS],
-                                  drive_names=C.CYLINDERS, fidelity=fidelity)
+                                  drive_names=C.CYLINDERS, fidelity=fidelity, valve_type=valve_type)
+        self.pressure_law = None
         if pressure_setpoint is not None:
             self.hs.set_pressure_setpoint(pressure_setpoint)
         self.integrator = integrator
@@ -305,6 +312,8 @@ class CoupledSimulation:
                     self._ten_velocity, self._qvel, qacc0, self.l_min, self._ref_lengths, self._jac, self._jac_prev,
                     self.A, self.force, hs.y, hs.U, hs.A, hs.S)
         self._have_jac_prev = True
+        if self.pressure_law is not None:
+            self.pressure_law.update(t, k, settle)
         avg = self._advance_hydraulics(self.dt, self.h)
         self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
         # the positions and velocities are those of mj_forward above: recompute only actuation and

@@ -8,8 +8,10 @@ errors. Every key can be overridden from the command line with ``--set section.k
 syntax). The resolved scenario (defaults filled in, overrides applied) is saved with each run as
 ``scenario.toml``, and loading that file gives the same scenario back.
 
-The allowed modes and hydraulic integrators are the keys of their registries (:data:`exo_mj.modes.MODES`,
-:data:`exo_mj.hydraulics.integrators.INTEGRATORS`), so a new entry there is a new allowed value here.
+The allowed modes, hydraulic integrators, pressure laws and valve types are the keys of their registries
+(:data:`exo_mj.modes.MODES`, :data:`exo_mj.hydraulics.integrators.INTEGRATORS`,
+:data:`exo_mj.hydraulics.pressure_control.PRESSURE_LAWS`, :data:`exo_mj.hydraulics.valves.VALVE_TYPES`), so a new
+entry there is a new allowed value here.
 """
 
 from __future__ import annotations
@@ -35,6 +37,24 @@ def _integrator_names():
     from exo_mj.hydraulics.integrators import INTEGRATORS
 
     return tuple(INTEGRATORS)
+
+
+def _pressure_law_names():
+    from exo_mj.hydraulics.pressure_control import PRESSURE_LAWS
+
+    return tuple(PRESSURE_LAWS)
+
+
+def _valve_type_names():
+    from exo_mj.hydraulics.valves import VALVE_TYPES
+
+    return tuple(VALVE_TYPES)
+
+
+def _load_signals():
+    from exo_mj.hydraulics.pressure_control import LOAD_SIGNALS
+
+    return LOAD_SIGNALS
 
 
 def _fidelity_levels():
@@ -115,10 +135,27 @@ class Sim(_Section):
 @dataclass(frozen=True)
 class Hydraulics(_Section):
     params: str = key("models/hydraulics.toml", doc="parameter TOML (relative to the repository root)")
-    pressure_setpoint: float = key(210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar)",
-                                   lo_open=False)
-    setpoint_times: tuple = key([], "s", 0.0, 1e4, "remote regulator (paper Fig. 4b): times of the setpoint "
-                                "schedule (empty: constant pressure_setpoint)", lo_open=False)
+    pressure_setpoint: float = key(210e5, "Pa", 20e5, 210e5, "pump regulator setting (paper: 20-210 bar); with "
+                                   "load_sensing the highest setting", lo_open=False)
+    pressure_control: str = key("constant", doc="supply-pressure law (exo_mj.hydraulics.pressure_control): "
+                                "constant = pressure_setpoint, schedule = setpoint_times/values, load_sensing = "
+                                "follows the load (docs/pressure-control.md)", choices=_pressure_law_names)
+    valve_type: str = key("nozzle_flapper", doc="servo valve of every drive (exo_mj.hydraulics.valves): the "
+                          "paper's two-stage nozzle-flapper valve, or a direct-drive valve without pilot flow",
+                          choices=_valve_type_names)
+    load_signal: str = key("port_pressures", doc="load_sensing: the measured load, pressure transducers at the "
+                           "cylinder ports or a load detector (the force of each cylinder)", choices=_load_signals)
+    load_margin: float = key(20e5, "Pa", 0.0, 100e5, "load_sensing: margin above the highest required supply "
+                             "(docs/pressure-control.md#margin)", lo_open=False)
+    load_decay_time: float = key(0.3, "s", 0.0, 10.0, "load_sensing: decay time constant of the peak hold")
+    load_preview: float = key(0.05, "s", 0.0, 1.0, "load_sensing: feed-forward look-ahead along the planned "
+                              "reference (0: none)", lo_open=False)
+    load_valve_opening: float = key(0.6, "-", 0.0, 1.0, "load_sensing: fraction of the rated stroke at which a "
+                                    "drive's demanded flow must pass")
+    load_flow_compensation: bool = key(True, doc="load_sensing: scale each position loop's gain with the "
+                                       "valve drop the supply leaves (the gains keep their design value)")
+    setpoint_times: tuple = key([], "s", 0.0, 1e4, "schedule: times of the remote regulator's setpoint schedule "
+                                "(paper Fig. 4b)", lo_open=False)
     setpoint_values: tuple = key([], "Pa", 20e5, 210e5, "setpoints at setpoint_times, 20-210 bar, linearly "
                                  "interpolated", lo_open=False)
     amplifier: str = key("current", doc="servo amplifier type", choices=("current", "voltage"))
@@ -328,6 +365,10 @@ def _check_consistency(sc):
                          f"({len(hy.setpoint_times)}), got {len(hy.setpoint_values)}")
     if any(b <= a for a, b in zip(hy.setpoint_times, hy.setpoint_times[1:])):
         raise InputError(sc.source, "hydraulics.setpoint_times", "must be strictly increasing")
+    if (hy.pressure_control == "schedule") != bool(hy.setpoint_times):
+        raise InputError(sc.source, "hydraulics.setpoint_times" if hy.setpoint_times else "hydraulics.pressure_control",
+                         "a setpoint schedule needs pressure_control = \"schedule\" and setpoint_times/values, "
+                         "and one comes with the other")
     if sim.hydraulic_substep > sim.body_timestep:
         raise InputError(sc.source, "sim.hydraulic_substep", f"must not exceed sim.body_timestep "
                          f"({sim.body_timestep:g} s)")

@@ -42,6 +42,7 @@ def summarize(sc, mode, result, wall, status):
     e_pump = books["pump_energy"]
     summary = {
         "scenario": sc.name, "mode": sc.mode, "status": status,
+        "pressure_control": sc.hydraulics.pressure_control, "valve_type": sc.hydraulics.valve_type,
         "model": info.get("model"),
         "sim_time_s": T, "wall_time_s": wall,
         "realtime_factor": T / info["loop_wall_time_s"] if info.get("loop_wall_time_s") else None,
@@ -62,13 +63,17 @@ def summarize(sc, mode, result, wall, status):
                  "mean_supply_pressure_Pa": (float(np.trapezoid(ch["supply_pressure"], t)) / T if T
                                              else float(ch["supply_pressure"][0])),
                  "min_supply_pressure_Pa": float(ch["supply_pressure"].min()),
-                 "max_supply_pressure_Pa": float(ch["supply_pressure"].max())},
+                 "max_supply_pressure_Pa": float(ch["supply_pressure"].max()),
+                 "mean_setting_Pa": (float(np.trapezoid(ch["pressure_setpoint"], t)) / T if T
+                                     else float(ch["pressure_setpoint"][0]))},
+        "pressure_law": info.get("pressure_law"),
         "useful": {"energy_J": books["useful_work"], "mean_power_W": books["useful_work"] / T if T else None,
                    "positive_work_J": books["useful_work_positive"],
                    "positive_mean_power_W": books["useful_work_positive"] / T if T else None},
         "efficiency": {"positive_work": books["useful_work_positive"] / e_pump if e_pump > 0 else None,
                        "absolute_work": abs_work / e_pump if e_pump > 0 else None},
         "energy_ledger_J": {k: float(v) for k, v in books.items()},
+        "pilot_share": books["pilot_loss"] / e_pump if e_pump > 0 else None,
         "energy_balance_residual": books["relative_residual"],
         "clamp_events": int(hs.clamps.sum()),
         "warnings": info.get("warnings", {}),

@@ -124,6 +124,7 @@ def test_remote_setpoint_changes_during_a_run(tmp_path):
     """Paper Fig. 4b: the regulator setting follows a schedule; the supply follows within the droop."""
     out = tmp_path / "sched"
     res = exo("run", "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=1.0",
+              "--set", 'hydraulics.pressure_control="schedule"',
               "--set", "hydraulics.setpoint_times=[0.0, 0.3, 0.4]", "--set",
               "hydraulics.setpoint_values=[210e5, 210e5, 150e5]")
     assert res.returncode == 0, res.stderr

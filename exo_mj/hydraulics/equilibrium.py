@@ -46,14 +46,19 @@ def solve_equilibrium(hs, rod_positions, loads, tol=1e-10, max_rounds=6):
     hs.U[:, M.U_KPON] = 0.0  # solve with the demand as an unknown; restored below
     ps_scale = hs.S[M.S_PSET]
     v = hs.params.valve
-    scale = np.array((v.rated_current, 1e-4, 1e-2, ps_scale, ps_scale, 1e-7, 1e-4, ps_scale, ps_scale))
+    # the drive states solved for: those the valve type and fidelity level integrate (rates of frozen states are 0)
+    frozen = set(hs.frozen_drive_states())
+    used = np.array([k not in frozen for k in _DRIVE_UNKNOWNS])
+    unknowns = np.array(_DRIVE_UNKNOWNS)[used]
+    scale = np.array((v.rated_current, 1e-4, 1e-2, ps_scale, ps_scale, 1e-7, 1e-4, ps_scale, ps_scale))[used]
+    pos = {k: j for j, k in enumerate(unknowns)}  # state -> its place among the unknowns
     i_d = np.zeros(n)
     t = hs.t
     for rnd in range(max_rounds):
         ps_before = y[M.PS]
         for i in range(n):
             b = hs.drive_index(i, 0)
-            idx = b + np.array(_DRIVE_UNKNOWNS)
+            idx = b + unknowns
             c = hs.cylinders[i]
 
             def resid(u, i=i, idx=idx, c=c):
@@ -75,8 +80,10 @@ def solve_equilibrium(hs, rod_positions, loads, tol=1e-10, max_rounds=6):
                 # the blocked underlapped bridge that carries the load, pilots at half supply, no current
                 xs0, pa0, pb0 = _bridge_guess(v.underlap, ps_scale, c, load)
                 g = np.zeros(len(idx) + 1)
-                g[3] = g[4] = 0.5 * y[M.PS] / ps_scale
-                g[5], g[7], g[8] = xs0 / scale[5], pa0 / ps_scale, pb0 / ps_scale
+                for k in (M.PY1, M.PY2):
+                    if k in pos:
+                        g[pos[k]] = 0.5 * y[M.PS] / ps_scale
+                g[pos[M.XS]], g[pos[M.PA]], g[pos[M.PB]] = xs0 / scale[pos[M.XS]], pa0 / ps_scale, pb0 / ps_scale
                 return g
 
             x0 = guess(loads[i]) if rnd == 0 else np.append(y[idx] / scale, i_d[i] / v.rated_current)

@@ -14,10 +14,11 @@ from exo_mj.hydraulics.network import HydraulicSystem
 from exo_mj.hydraulics.params import HydraulicParams
 
 
-def _single_valve(params, supply_pressure, fidelity="full"):
-    """One valve on a blocked cylinder, fed by the pump at ``supply_pressure`` (Pa), current 0."""
+def _single_valve(params, supply_pressure, fidelity="full", valve_type="nozzle_flapper"):
+    """One valve on a blocked cylinder, fed by the pump at ``supply_pressure`` (Pa), current 0. ``valve_type``: a
+    key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES`."""
     p = params or HydraulicParams()
-    hs = HydraulicSystem(p, drive_types=("knee",), drive_names=("valve",), fidelity=fidelity)
+    hs = HydraulicSystem(p, drive_types=("knee",), drive_names=("valve",), fidelity=fidelity, valve_type=valve_type)
     hs.set_pressure_setpoint(supply_pressure)
     hs.y[:] = hs.rest_state()
     hs.block_rods()
@@ -31,16 +32,17 @@ def settle(hs, duration=0.3, h=2e-6, dt=1e-3):
 
 
 def valve_step(supply_pressure, params=None, current_fraction=1.0, duration=0.02, dt=2e-5, h=2e-6,
-               fidelity="full"):
+               fidelity="full", valve_type="nozzle_flapper"):
     """Spool displacement after a current step 0 -> current_fraction * i_N with blocked ports (paper Fig. 12).
 
     The pump holds the supply at ``supply_pressure`` (Pa). Returns dict: time (s, from the step), spool (m),
     t63_s, t90_s (to 63 / 90 % of the final value), final_spool_m, pilot_flow_m3s (null pilot flow before the step).
     """
-    hs = _single_valve(params, supply_pressure, fidelity)
+    hs = _single_valve(params, supply_pressure, fidelity, valve_type)
     settle(hs)
     _, O, _ = hs.evaluate()
     pilot = float(O[0, M.O_QPILOT])
+    pilot_power = float(O[0, M.O_PPILOT])
     i_step = current_fraction * hs.params.valve.rated_current
     hs.set_open_loop_current(i_step)
     n = int(round(duration / dt))
@@ -55,7 +57,8 @@ def valve_step(supply_pressure, params=None, current_fraction=1.0, duration=0.02
     frac = (xs - x0) / (final - x0)
     return {"supply_pressure_Pa": supply_pressure, "time": t, "spool": xs, "fraction": frac,
             "t63_s": _crossing(t, frac, 0.632), "t90_s": _crossing(t, frac, 0.9), "final_spool_m": float(final),
-            "pilot_flow_m3s": pilot, "current_A": i_step}
+            "pilot_flow_m3s": pilot, "current_A": i_step, "valve_type": valve_type,
+            "pilot_power_W": pilot_power}
 
 
 def _crossing(t, frac, level):
@@ -67,20 +70,23 @@ def _crossing(t, frac, level):
     return float(t[k - 1] + (level - f0) / (f1 - f0) * (t[k] - t[k - 1]))
 
 
-def rated_flow(params=None, valve_drop=70e5, current_fraction=1.0):
+def rated_flow(params=None, valve_drop=70e5, current_fraction=1.0, valve_type="nozzle_flapper"):
     """Steady flow (m^3/s) through P->A->B->T at rated current, with A and B joined (no load) and the valve drop
-    ``valve_drop`` (Pa) from P to T, i.e. half of it per metering edge, flow forces included (catalogue test)."""
-    hs = _single_valve(params, valve_drop)
+    ``valve_drop`` (Pa) from P to T, i.e. half of it per metering edge, flow forces included (catalogue test).
+    Returns (flow (m^3/s), spool position (m))."""
+    hs = _single_valve(params, valve_drop, valve_type=valve_type)
     v = hs.params.valve
     b = hs.drive_index(0, 0)
     y = hs.y
     y[M.PS] = valve_drop
     y[b + M.PA] = y[b + M.PB] = 0.5 * valve_drop
     hs.set_open_loop_current(current_fraction * v.rated_current)
-    idx = b + np.array((M.I_, M.PHI, M.OMG, M.PY1, M.PY2, M.XS, M.VS))
-    scale = np.array((v.rated_current, 1e-4, 1e-2, valve_drop, valve_drop, v.rated_stroke, 1e-3))
-    y[idx] = (current_fraction * v.rated_current, 0.0, 0.0, 0.5 * valve_drop, 0.5 * valve_drop,
-              current_fraction * v.rated_stroke, 0.0)
+    states = (M.I_, M.PHI, M.OMG, M.PY1, M.PY2, M.XS, M.VS)
+    used = np.array([k not in hs.frozen_drive_states() for k in states])  # the valve type's own states
+    idx = b + np.array(states)[used]
+    scale = np.array((v.rated_current, 1e-4, 1e-2, valve_drop, valve_drop, v.rated_stroke, 1e-3))[used]
+    y[idx] = np.array((current_fraction * v.rated_current, 0.0, 0.0, 0.5 * valve_drop, 0.5 * valve_drop,
+                       current_fraction * v.rated_stroke, 0.0))[used]
 
     def resid(u):
         y[idx] = u * scale
@@ -94,18 +100,18 @@ def rated_flow(params=None, valve_drop=70e5, current_fraction=1.0):
 
 
 def valve_frequency_response(supply_pressure, frequencies, params=None, amplitude_fraction=0.10, cycles=6,
-                             h=2e-6):
+                             h=2e-6, valve_type="nozzle_flapper"):
     """Spool response to a sinusoidal current of amplitude_fraction * i_N (blocked ports).
 
     Returns (amplitude_ratio, phase_deg): the amplitude relative to the first (lowest) frequency, as catalogue
     Bode plots are drawn (hydraulics-data.md §1.5 uses 5 Hz), and the phase of spool against current.
     """
-    hs = _single_valve(params, supply_pressure)
+    hs = _single_valve(params, supply_pressure, valve_type=valve_type)
     settle(hs)
     y_ref = hs.y.copy()
     v = hs.params.valve
     i_amp = amplitude_fraction * v.rated_current
-    gain0 = v.steady_spool_position(1.0)
+    gain0 = hs.valve.steady_gain(hs.params)
     amp, ph = [], []
     for f in frequencies:
         hs.y[:] = y_ref

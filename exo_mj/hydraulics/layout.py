@@ -28,13 +28,14 @@ DRIVE_PRESSURES = (PY1, PY2, PA, PB)
 # regulator spool (4.5): mass, damping, measuring area, spring, edge flow gain, lap, opening smoothing, stop, bleed
 # control piston (4.6): area, mass, damping, spring, preload, resistance, chamber volume, stop stiffness
 # relief valve: cracking pressure, gain; supply line (4.3)-(4.4): volume, bulk modulus; regulator stop stiffness
-# switches: fidelity (0 full, 1 reduced), coil mode (0 current-controlled, 1 voltage, paper (2.1))
+# switches: fidelity (0 full, 1 reduced), coil mode (0 current-controlled, 1 voltage, paper (2.1)), valve type (the
+#   code of exo_mj.hydraulics.valves.VALVE_TYPES: 0 nozzle-flapper, 1 direct drive)
 (G_BETA, G_PT, G_PCAV, G_DPLAM,
  G_QGEO, G_PLEAK, G_RSW, G_YMAX, G_GMAX,
  G_MR, G_BR, G_FR, G_CR, G_KR, G_LAPR, G_EPSR, G_XRSTOP, G_KBLEED,
  G_AUY, G_MUY, G_BUY, G_CUY, G_P0UY, G_PPO, G_VUY, G_KSTOPY,
  G_PRELIEF, G_KRELIEF, G_VLINE, G_BETALINE, G_KSTOPR,
- G_FIDELITY, G_COILMODE, NG) = range(34)
+ G_FIDELITY, G_COILMODE, G_VALVE, NG) = range(35)
 
 # --- per-drive parameters D[i, ...] ---------------------------------------------------------------------------
 # coil (2.1)-(2.2): resistance, inductance, back-EMF factor, current-loop time constant
@@ -47,11 +48,14 @@ DRIVE_PRESSURES = (PY1, PY2, PA, PB)
 # cylinder (2.6), (3.1): areas A/B, dead volumes A/B, stroke, viscous and Coulomb friction, friction velocity,
 #   leakage, end-stop stiffness and damping
 # amplifier (Fig. 10): position gain, velocity feed-forward gain, current saturation
+# valve-type block: NVT parameters that a valve type other than the nozzle-flapper reads in its own way (its pack
+#   function in exo_mj.hydraulics.valves writes them, its component names them)
 (D_R, D_L, D_CL, D_TAUC, D_KT, D_CARM, D_JA, D_BA, D_LF, D_LOC, D_KW, D_ANHD, D_KFSTOP,
  D_KAP, D_KC, D_H0, D_EPSH, D_VC, D_AS, D_MS, D_BS, D_CS, D_FCS, D_XSTOP, D_KSSTOP,
  D_KV, D_U0, D_EPSX, D_KFF, D_TAUV, D_PREF, D_XRATED, D_IN,
  D_AA, D_AB, D_V0A, D_V0B, D_STROKE, D_BV, D_FC, D_VF, D_CLEAK, D_KSTOP, D_BSTOP,
- D_KP, D_KVFF, D_ISAT, ND) = range(48)
+ D_KP, D_KVFF, D_ISAT, D_VT, ND) = (*range(48), 47 + 8)
+NVT = ND - D_VT
 
 # --- global inputs S[...] (may change between body steps) -----------------------------------------------------
 # S_PSET: pressure setpoint (Pa); S_T0: time origin of the reference and load ramps (s);

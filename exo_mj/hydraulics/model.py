@@ -13,6 +13,8 @@ Equations in the paper's numbering (Borovin, Kostyuk, Seet 2004), one compiled f
           A = J M^-1 J^T from MuJoCo in the coupled mode: the rods are local states inside the sub-steps)
     (4.1)-(4.6) pump flow from the swashplate angle, supply-line continuity, regulator spool, control piston with
           the two-edge control-chamber pressure, plus a relief valve and pump leakage.
+    A drive's valve is the paper's nozzle-flapper valve (above) or another type of
+    :data:`exo_mj.hydraulics.valves.VALVE_TYPES`, chosen by ``G[G_VALVE]`` (one dispatch branch per type below).
 
 State layout (one flat float64 vector, see :mod:`exo_mj.hydraulics.layout`): 6 pump states, then 11 per drive.
 All quantities SI; pressures are gauge (tank = 0 unless set otherwise).
@@ -35,11 +37,12 @@ from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sig
     smooth_sign, spool, spos, ssqrt, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
-    G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MR, G_MUY, G_PCAV, G_PT, G_VLINE, I_, NDRV, NPUMP,
-    O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PPA, O_PPB, O_PPILOT, O_PUSE,
+    G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MR, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE, I_, NDRV,
+    NPUMP, O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PPA, O_PPB, O_PPILOT, O_PUSE,
     O_PUSEPOS, O_QA, O_QB, O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
     OG_PREG, OG_PRELIEF, OG_QGEO, OG_QPUMP, OG_QREG, OG_QRELIEF, OMG, PA, PB, PHI, PS, PUY, PY1, PY2, S_QLOAD, S_T0, V,
     VR, VS, VY, XR, XS, Y, Z)
+from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled on its own, called (see there)
 
 # The fastmath flags of the right-hand side and of the integrators' inner loops (the components inline into
 # rhs_core and compile with its flags).
@@ -67,7 +70,8 @@ def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
     pt = G[G_PT]
     pcav = G[G_PCAV]
     dpl = G[G_DPLAM]
-    reduced = G[G_FIDELITY] > 0.5
+    valve = G[G_VALVE]  # the code of exo_mj.hydraulics.valves.VALVE_TYPES (a float: 0.0, 1.0, ...)
+    no_pilot = G[G_FIDELITY] > 0.5 or valve > 0.5  # the branch without the full pilot stage
     voltage = G[G_COILMODE] > 0.5
     ps = y[PS]
     t0 = S[S_T0]
@@ -93,28 +97,42 @@ def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
         i_d, zref, vref = servo_amplifier(t, t0, z, u, d)
         dydt[b + I_] = coil(voltage, i_d, cur, om, d)
         o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt = metering_edges(ps, pt, pa, pb, xs, dpl, d)
-        if reduced:
-            dxs, q_pilot, p_pilot = reduced_valve(ps, pt, cur, xs, dpl, d)
-            p_comp_pilot = 0.0
-            dydt[b + XS] = dxs
-            dydt[b + VS] = 0.0
-            dydt[b + PHI] = 0.0
-            dydt[b + OMG] = 0.0
-            dydt[b + PY1] = 0.0
-            dydt[b + PY2] = 0.0
-        else:
+        if no_pilot:  # the reduced level, or a valve type without the paper's pilot stage
+            if valve == 1.0:  # direct drive: force-motor current and spool (a third type: elif valve == 2.0)
+                dcur, dvs = direct_drive_valve(i_d, cur, xs, vs, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d)
+                dydt[b + I_] = dcur
+                dydt[b + XS] = vs
+                dydt[b + VS] = dvs
+                dydt[b + PHI] = 0.0
+                dydt[b + OMG] = 0.0
+                dydt[b + PY1] = 0.0
+                dydt[b + PY2] = 0.0
+                q_pilot = 0.0
+                p_pilot = 0.0
+                p_comp_pilot = 0.0
+            else:  # the nozzle-flapper valve at the reduced level
+                dxs, q_pilot, p_pilot = reduced_valve(ps, pt, cur, xs, dpl, d)
+                p_comp_pilot = 0.0
+                dydt[b + XS] = dxs
+                dydt[b + VS] = 0.0
+                dydt[b + PHI] = 0.0
+                dydt[b + OMG] = 0.0
+                dydt[b + PY1] = 0.0
+                dydt[b + PY2] = 0.0
+        else:  # the paper's nozzle-flapper valve, full level
             domg, h, h0, p_oc = armature(cur, phi, om, xs, py1, py2, d)
             dydt[b + PHI] = om
             dydt[b + OMG] = domg
-            dp1, dp2, a_s, q01, q02, qn1, qn2, v1, v2 = pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl,
-                                                                     d)
+            dp1, dp2, a_s, q01, q02, qn1, qn2, v1, v2 = pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta,
+                                                                     pcav, dpl, d)
             dydt[b + PY1] = dp1
             dydt[b + PY2] = dp2
             dvs = spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d)
             dydt[b + XS] = vs
             dydt[b + VS] = dvs
             q_pilot = q01 + q02
-            p_pilot, p_comp_pilot = pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2, beta)
+            p_pilot, p_comp_pilot = pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2,
+                                                beta)
         dpa, dpb, stroke, va, vb, q_leak = cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, d)
         dydt[b + PA] = dpa
         dydt[b + PB] = dpb

@@ -17,6 +17,7 @@ from exo_mj.hydraulics import layout as M
 from exo_mj.hydraulics import model, rosw
 from exo_mj.hydraulics.integrators import make_integrator
 from exo_mj.hydraulics.params import HydraulicParams
+from exo_mj.hydraulics.valves import valve_type as _valve_type
 
 FIDELITY_LEVELS = ("full", "reduced")
 
@@ -35,8 +36,8 @@ DEFAULT_DRIVE_NAMES = ("left_hip_cyl", "left_knee_cyl", "left_ankle_cyl", "right
                        "right_elbow_cyl")
 
 
-def pack_globals(p: HydraulicParams, fidelity="full"):
-    """Global parameter vector G (NG,) from the dataclasses."""
+def pack_globals(p: HydraulicParams, fidelity="full", valve_type="nozzle_flapper"):
+    """Global parameter vector G (NG,) from the dataclasses; ``valve_type`` a key of VALVE_TYPES."""
     G = np.zeros(M.NG)
     f, pu, sl = p.fluid, p.pump, p.supply
     rho = f.density
@@ -73,6 +74,7 @@ def pack_globals(p: HydraulicParams, fidelity="full"):
     G[M.G_KSTOPR] = 1.0e6
     G[M.G_FIDELITY] = FIDELITY_LEVELS.index(fidelity)
     G[M.G_COILMODE] = 1.0 if p.amplifier.drive == "voltage" else 0.0
+    G[M.G_VALVE] = _valve_type(valve_type).code
     return G
 
 
@@ -82,8 +84,10 @@ def valve_flow_gain(p: HydraulicParams, pressure_drop):
     return v.spool_discharge * v.port_width * math.sqrt(pressure_drop / p.fluid.density)
 
 
-def pack_drives(p: HydraulicParams, drive_types, supply_pressure=None):
-    """Drive parameter matrix D (n, ND). Amplifier gains are set for the given supply pressure (Pa)."""
+def pack_drives(p: HydraulicParams, drive_types, supply_pressure=None, valve_type="nozzle_flapper"):
+    """Drive parameter matrix D (n, ND). Amplifier gains are set for the given supply pressure (Pa); the valve
+    type's own parameters (VALVE_TYPES[valve_type].pack) go into the valve-type block D[:, D_VT:]."""
+    vt = _valve_type(valve_type)
     v, amp, rho = p.valve, p.amplifier, p.fluid.density
     ps = supply_pressure if supply_pressure is not None else p.pump.pressure_setpoint
     D = np.zeros((len(drive_types), M.ND))
@@ -141,6 +145,8 @@ def pack_drives(p: HydraulicParams, drive_types, supply_pressure=None):
         d[M.D_KP] = amp.loop_gain / kq
         d[M.D_KVFF] = amp.feedforward / kq
         d[M.D_ISAT] = amp.saturation * v.rated_current
+        if vt.pack is not None:
+            vt.pack(p, d)
     return D
 
 
@@ -151,12 +157,18 @@ class HydraulicSystem:
         params: HydraulicParams.
         drive_types: joint type per drive (default: the exoskeleton's 10 cylinders).
         drive_names: names per drive (the MuJoCo actuator names).
-        fidelity: "full" (the paper's equations) or "reduced" (first-order spool, quasi-static pilot).
+        fidelity: "full" (the paper's equations) or "reduced" (first-order spool, quasi-static pilot); a valve type
+            without a pilot stage is the same at both levels.
+        valve_type: a key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES` ("nozzle_flapper", the paper's valve,
+            or "direct_drive").
     """
 
-    def __init__(self, params=None, drive_types=DEFAULT_DRIVE_TYPES, drive_names=None, fidelity="full"):
+    def __init__(self, params=None, drive_types=DEFAULT_DRIVE_TYPES, drive_names=None, fidelity="full",
+                 valve_type="nozzle_flapper"):
         if fidelity not in FIDELITY_LEVELS:
             raise ValueError(f"fidelity must be one of {FIDELITY_LEVELS}")
+        self.valve = _valve_type(valve_type)
+        self.valve_type = valve_type
         self.params = params or HydraulicParams()
         self.drive_types = tuple(drive_types)
         self.drive_names = tuple(drive_names or (DEFAULT_DRIVE_NAMES if len(drive_types) == 10 else
@@ -164,8 +176,8 @@ class HydraulicSystem:
         self.fidelity = fidelity
         self.n = len(self.drive_types)
         self.nstate = M.NPUMP + M.NDRV * self.n
-        self.G = pack_globals(self.params, fidelity)
-        self.D = pack_drives(self.params, self.drive_types)
+        self.G = pack_globals(self.params, fidelity, valve_type)
+        self.D = pack_drives(self.params, self.drive_types, valve_type=valve_type)
         self.S = np.zeros(M.NS)
         self.S[M.S_PSET] = self.params.pump.pressure_setpoint
         self.U = np.zeros((self.n, M.NU))
@@ -220,13 +232,18 @@ class HydraulicSystem:
     def state_units(self):
         return list(PUMP_STATE_UNITS) + list(DRIVE_STATE_UNITS) * self.n
 
+    def frozen_drive_states(self):
+        """The drive states (layout constants) held constant by the valve type and the fidelity level."""
+        if not self.valve.has_pilot:
+            return self.valve.frozen
+        return REDUCED_FROZEN if self.fidelity == "reduced" else self.valve.frozen
+
     def active_state_mask(self):
-        """True for the states the current fidelity level integrates."""
+        """True for the states the current fidelity level and valve type integrate."""
         mask = np.ones(self.nstate, dtype=bool)
-        if self.fidelity == "reduced":
-            for i in range(self.n):
-                for k in REDUCED_FROZEN:
-                    mask[self.drive_index(i, k)] = False
+        for i in range(self.n):
+            for k in self.frozen_drive_states():
+                mask[self.drive_index(i, k)] = False
         return mask
 
     @property
@@ -463,7 +480,7 @@ class HydraulicSystem:
             va = c.dead_volume_a + c.area_a * z
             vb = c.dead_volume_b + c.area_b * (c.stroke - z)
             e += (va * y[b + M.PA] ** 2 + vb * y[b + M.PB] ** 2) / (2 * beta)
-            if self.fidelity == "full":
+            if self.fidelity == "full" and self.valve.has_pilot:
                 v1 = v.control_chamber_volume + v.spool_area * y[b + M.XS]
                 v2 = v.control_chamber_volume - v.spool_area * y[b + M.XS]
                 e += (v1 * y[b + M.PY1] ** 2 + v2 * y[b + M.PY2] ** 2) / (2 * beta)

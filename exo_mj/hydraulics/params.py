@@ -184,6 +184,37 @@ class ServoValve:
         return self.torque_constant * current / (self.feedback_arm * self.feedback_stiffness)
 
 
+@dataclasses.dataclass(frozen=True)
+class DirectDriveValve:
+    """Single-stage servo valve with a permanent-magnet linear force motor on the spool and an electronic
+    spool-position loop (Moog D633/D634 class; ``hydraulics.valve_type = "direct_drive"``): no pilot stage, no
+    pilot flow. The metering edges (port width, underlap, discharge, rated stroke, stops, flow force) are those of
+    [valve], so the rated flow is the same (docs/sources.md#direct-drive-valve).
+
+    Command x_cmd = x_r i_d / i_N (the amplifier's demand, 100 % = rated stroke); controller
+    i_c = sat((c / K_f) x_cmd + K_x (x_cmd - x_s) - K_d v_s, +-i_max); current loop dI/dt = (i_c - I) / tau_i;
+    spool m x'' = K_f I - c x - b v - flow force - stops.
+    """
+
+    moving_mass: float = _pos(0.10, "kg", "docs/sources.md#direct-drive-valve: armature + spool of a size-03 "
+                              "DDV (D L)", "m: spool and force-motor armature", hi=10.0)
+    centering_spring: float = _nonneg(1.0e4, "N/m", "docs/sources.md#direct-drive-valve: centring springs, 3 N at "
+                                      "rated stroke (D L)", "c: spring that centres the de-energised spool",
+                                      hi=1e8)
+    damping: float = _nonneg(20.0, "N s/m", "docs/sources.md#direct-drive-valve (D L)",
+                             "b: viscous damping of spool and armature in oil", hi=1e5)
+    force_constant: float = _pos(25.0, "N/A", "docs/sources.md#direct-drive-valve (D L)",
+                                 "K_f: force-motor force per coil current (also its back-EMF, V s/m)", hi=1e4)
+    max_current: float = _pos(2.0, "A", "docs/sources.md#direct-drive-valve: driver current limit (D L)",
+                              "i_max: the controller's current saturation", hi=100.0)
+    current_time_constant: float = _pos(1.0e-3, "s", "docs/sources.md#direct-drive-valve: PWM current loop on "
+                                        "the force-motor coil (D L)", "tau_i", hi=0.1)
+    position_gain: float = _pos(8.0e3, "A/m", "docs/sources.md#direct-drive-valve: loop stiffness K_f K_x = "
+                                "2e5 N/m, the flow-force droop of [valve] at rated flow (D)", "K_x", hi=1e8)
+    velocity_gain: float = _nonneg(40.0, "A s/m", "docs/sources.md#direct-drive-valve: fitted to the 12 ms "
+                                   "0-100 % step (D)", "K_d", hi=1e6)
+
+
 def _cyl(joint_type, coulomb, viscous, source):
     """Defaults of one cylinder type: the geometry shared with the body model (constants.CYLINDER_GEOMETRY, the one
     place of the sizes) and its friction."""
@@ -328,6 +359,20 @@ class SupplyLine:
 
 
 @dataclasses.dataclass(frozen=True)
+class PressurePilot:
+    """Electro-proportional pressure pilot of the remote regulator (paper Fig. 4b; A10VSO DRG/ED class): it sets
+    the regulator's spring preload, P_n = p_set F_r, to the pressure a controller commands, with a first-order lag
+    and a rate limit (docs/sources.md#pressure-pilot). Used by the load-sensing pressure law."""
+
+    time_constant: float = _pos(0.03, "s", "docs/sources.md#pressure-pilot: proportional pilot relief valve (D L)",
+                                "lag of the preload behind the command", hi=10.0)
+    rate_limit: float = _pos(3000e5, "Pa/s", "docs/sources.md#pressure-pilot: 20 -> 210 bar in ~65 ms (D L)",
+                             "largest rate of change of the setting", hi=1e12)
+    min_setting: float = _f(20e5, "Pa", "paper: remote regulator 20-210 bar (Fig. 4b)",
+                            "lowest setting the pilot reaches", lo=0.0, hi=210e5)
+
+
+@dataclasses.dataclass(frozen=True)
 class Amplifier:
     """Servo amplifier of the position loop (paper Fig. 10): i_d = sat(i_bias + K_p e + K_ff v_ref, +-i_N)."""
 
@@ -349,6 +394,8 @@ class HydraulicParams:
     pump: Pump = dataclasses.field(default_factory=Pump)
     supply: SupplyLine = dataclasses.field(default_factory=SupplyLine)
     amplifier: Amplifier = dataclasses.field(default_factory=Amplifier)
+    direct_drive: DirectDriveValve = dataclasses.field(default_factory=DirectDriveValve)
+    pressure_pilot: PressurePilot = dataclasses.field(default_factory=PressurePilot)
     cylinders: dict = dataclasses.field(default_factory=lambda: default_cylinders())
 
     def replace(self, **kw):
@@ -363,7 +410,8 @@ def default_cylinders():
     return out
 
 
-SECTIONS = {"fluid": Fluid, "valve": ServoValve, "pump": Pump, "supply": SupplyLine, "amplifier": Amplifier}
+SECTIONS = {"fluid": Fluid, "valve": ServoValve, "pump": Pump, "supply": SupplyLine, "amplifier": Amplifier,
+            "direct_drive": DirectDriveValve, "pressure_pilot": PressurePilot}
 
 
 def _check_value(cls, name, value, source, key):

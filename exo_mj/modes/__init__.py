@@ -59,17 +59,6 @@ def hydraulic_params(sc):
     return params_from_dict(over, f"{sc.source} [hydraulics]", params)
 
 
-def setpoint_schedule(sc):
-    """p_set(t) (Pa) of the remote regulator (paper Fig. 4b), or None for a constant setpoint."""
-    import numpy as np
-
-    hy = sc.hydraulics
-    if not hy.setpoint_times:
-        return None
-    times, values = np.array(hy.setpoint_times), np.array(hy.setpoint_values)
-    return lambda t: float(np.interp(t, times, values))
-
-
 class _Registry(Mapping):
     """name -> :class:`Mode`: a body mode for every gait of :data:`exo_mj.motion.GAITS` (read at each lookup, so a
     gait registered at any time is a mode), then the prescribed-load modes of :mod:`exo_mj.modes.paper_modes`."""

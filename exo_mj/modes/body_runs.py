@@ -12,7 +12,7 @@ import numpy as np
 from exo_mj import constants as C
 from exo_mj import scenario as scn
 from exo_mj.errors import InputError, SimulationDiverged
-from exo_mj.modes import RunResult, hydraulic_params, setpoint_schedule
+from exo_mj.modes import RunResult, hydraulic_params
 from exo_mj.recorder import BoundsCheck, Recorder, body_record_index, record_body_sample
 
 
@@ -22,6 +22,7 @@ def build_body_simulation(sc):
     Returns (model, reference, sim)."""
     from exo_mj import body, motion
     from exo_mj.coupling import CoupledSimulation
+    from exo_mj.hydraulics.pressure_control import make_pressure_law
 
     model_path = scn.resolve_path(sc.body.model)
     if not model_path.is_file():
@@ -40,7 +41,13 @@ def build_body_simulation(sc):
     sim = CoupledSimulation(model, hydraulic_params(sc), ref, dt, s.hydraulic_substep, fidelity=s.fidelity,
                             coupling=s.coupling, balance_k=sc.balance.stiffness, balance_c=sc.balance.damping,
                             pressure_setpoint=sc.hydraulics.pressure_setpoint, mobility_interval=s.mobility_interval,
-                            integrator=s.integrator, jacobian_refresh=s.jacobian_refresh)
+                            integrator=s.integrator, jacobian_refresh=s.jacobian_refresh,
+                            valve_type=sc.hydraulics.valve_type)
+    law = make_pressure_law(sc.hydraulics, sim.hs, dt)
+    if law.updates:  # the constant law never touches the setting: no call at all
+        law.bind_body(ref.lengths, dt, sim.l_min)
+        sim.pressure_law = law
+    sim.law_summary = law.summary
     return model, ref, sim
 
 
@@ -75,6 +82,8 @@ def prepare_body_simulation(sc):
         sim.prepare()
     except EquilibriumError as exc:
         raise InputError(sc.source, "start posture", f"the hydraulics cannot hold the start posture: {exc}") from None
+    if sim.pressure_law is not None:
+        sim.pressure_law.start()  # holds the start's requirement; the pilot moves there while settling
     # before any stepping: refuse unstable steps
     stability = check_substep(sim.hs, sc.sim.hydraulic_substep, source=sc.source, integrator=sc.sim.integrator)
     t_compile = time.perf_counter()
@@ -134,7 +143,6 @@ def simulate_body(sc, progress=None):
     error = None
     check = BoundsCheck(hs)
     bounds = (check.p_idx, check.p_max, check.x_idx, check.x_max)
-    schedule = setpoint_schedule(sc)
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
     try:
@@ -152,14 +160,13 @@ def simulate_body(sc, progress=None):
                     progress.update(sim.time)
             if step == n_steps:
                 break
-            if schedule is not None:
-                hs.set_pressure_setpoint(schedule(sim.time))
-            sim.step()
+            sim.step()  # the pressure law, if any, runs inside (the control rate is the body rate)
     except SimulationDiverged as exc:
         error = ("diverged", exc)
     except KeyboardInterrupt as exc:
         error = ("interrupted", exc)
     info["loop_wall_time_s"] = time.perf_counter() - t_loop
+    info["pressure_law"] = sim.law_summary()
     info["warnings"] = sim.mujoco_warnings()
     if sim.ctrl_clips:
         info["warnings"]["cylinder force beyond the 210 bar ctrlrange (steps)"] = sim.ctrl_clips

@@ -19,7 +19,7 @@ from exo_mj import constants as C
 from exo_mj import scenario as scn
 from exo_mj.errors import InputError, SimulationDiverged
 from exo_mj.hydraulics import model as M
-from exo_mj.modes import Mode, RunResult, hydraulic_params, setpoint_schedule
+from exo_mj.modes import Mode, RunResult, hydraulic_params
 from exo_mj.recorder import BoundsCheck, Recorder, record_prescribed_sample
 
 CYL = C.CYLINDERS
@@ -85,30 +85,53 @@ def setup_walk(sc, hs, strokes, types):
 def build_prescribed(sc, setup):
     """The hydraulic system of a prescribed-load run, at its equilibrium start. Returns (hs, info)."""
     from exo_mj.hydraulics.network import HydraulicSystem
+    from exo_mj.hydraulics.pressure_control import make_pressure_law
     from exo_mj.hydraulics.stability import check_substep
 
     s = sc.sim
     types = [C.CYLINDER_TYPE[c] for c in CYL]
-    hs = HydraulicSystem(hydraulic_params(sc), drive_types=types, drive_names=CYL, fidelity=s.fidelity)
+    hs = HydraulicSystem(hydraulic_params(sc), drive_types=types, drive_names=CYL, fidelity=s.fidelity,
+                         valve_type=sc.hydraulics.valve_type)
     hs.set_pressure_setpoint(sc.hydraulics.pressure_setpoint)
     masses, mass_source = paper_lumped_masses(sc)
     hs.set_prescribed_masses(masses + np.array([c.rod_mass for c in hs.cylinders]))
     strokes = np.array([c.stroke for c in hs.cylinders])
     desc = setup(sc, hs, strokes, types)
+    law = make_pressure_law(sc.hydraulics, hs, 1.0 / s.record_rate)
+    if law.updates:
+        _start_at_the_laws_setting(sc, hs, law, setup, strokes, types)
     hs.jacobian_refresh = s.jacobian_refresh
     info = {"stability": check_substep(hs, s.hydraulic_substep, source=sc.source, integrator=s.integrator),
+            "law": law,
             "lumped_mass_kg": masses.tolist(), "lumped_mass_source": mass_source, "reference": desc,
             "model": None, "total_weight_N": None, "warnings": {}, "hydraulic_states": hs.n_active_states}
     t_compile = time.perf_counter()
-    compile_prescribed_kernels(hs, s)
+    compile_prescribed_kernels(hs, s, law)
     info["compile_wall_time_s"] = time.perf_counter() - t_compile
     hs.reset_ledger()
     return hs, info
 
 
-def compile_prescribed_kernels(hs, s):
+def _start_at_the_laws_setting(sc, hs, law, setup, strokes, types, rounds=4):
+    """Start a pressure law's run in equilibrium at the law's own setting: solve the start at the setting, ask the
+    law what it commands there, and repeat until the two agree within 0.1 bar."""
+    for _ in range(rounds):
+        hs.avg[:] = hs.evaluate()[1]  # the outputs a force signal reads before the first step
+        p = law.start()
+        if abs(p - hs.S[M.S_PSET]) < 1e4:
+            break
+        if hasattr(law, "set_start"):
+            law.set_start(p)
+        setup(sc, hs, strokes, types)
+    hs.avg[:] = hs.evaluate()[1]
+    law.start()
+
+
+def compile_prescribed_kernels(hs, s, law=None):
     """Compile (or load from numba's cache) the kernels of the time loop by one step of a throwaway copy, so that
     the loop's real-time factor measures stepping alone, also on a cold start."""
+    if law is not None and law.updates:
+        copy.deepcopy(law).update(hs.t)
     scratch = copy.deepcopy(hs)
     dt = 1.0 / s.record_rate
     if s.integrator == "merson":
@@ -129,7 +152,7 @@ def simulate_prescribed(sc, setup, progress=None):
     rec = Recorder(n + 1, with_body=False)
     error = None
     check = BoundsCheck(hs)
-    schedule = setpoint_schedule(sc)
+    law = info.pop("law")
     info["setup_wall_time_s"] = time.perf_counter() - t_setup
     t_loop = time.perf_counter()
     integrate = (lambda: hs.step_merson(dt, rtol=s.merson_rtol)) if s.integrator == "merson" else \
@@ -150,14 +173,15 @@ def simulate_prescribed(sc, setup, progress=None):
                 progress.update(hs.t)
             if k == n:
                 break
-            if schedule is not None:
-                hs.set_pressure_setpoint(schedule(hs.t))
+            if law.updates:  # the control rate is the record rate
+                law.update(hs.t)
             integrate()
     except SimulationDiverged as exc:
         error = ("diverged", exc)
     except KeyboardInterrupt as exc:
         error = ("interrupted", exc)
     info["loop_wall_time_s"] = time.perf_counter() - t_loop
+    info["pressure_law"] = law.summary()
     return RunResult(rec, hs, info, error)
 
 
