@@ -3,15 +3,18 @@ cluster (2 worker processes, 1 thread each), measured in one run, and the start-
 (setup_wall_time_s / wall time of the run in its worker) for the paper's stand-up and for the walk with the
 reference-solve cache warm and off.
 
-Each measurement is a whole `exo_mj.study.sweep.sweep` call into a fresh directory: worker start, every run, the
-records and results.csv; the Dask cluster is started before its clock starts (its workers import exo_mj at their
-first run, as local workers do). The numba kernels are compiled before anything is timed.
-Usage: .venv/bin/python benchmarks/bench_sweep.py [--json] [--points N] [--duration S]
+Each measurement is a whole `exo_mj.study.sweep.sweep` call into a fresh directory: worker start (~3 s of imports and
+numba-cache loading per worker), every run, the records and results.csv; the Dask cluster is started before its
+clock starts (its workers import exo_mj at their first run, as local workers do). The numba kernels are compiled
+before anything is timed. On a shared machine the ratios say little unless `cores_obtained` of local_2 is near 2
+(CPU seconds of the sweep and its workers per wall second).
+Usage: .venv/bin/python benchmarks/bench_sweep.py [--json] [--points N] [--duration S] [--repeats R]
 """
 
 import argparse
 import json
 import os
+import resource
 import statistics
 import tempfile
 import time
@@ -32,7 +35,14 @@ def study_file(folder, name, base, sets, vary, solve_cache="study"):
     return p
 
 
+def _cpu():
+    """CPU seconds of this process and its finished children (the local and LocalCluster workers)."""
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
 def timed_sweep(study, out, **kw):
+    """(wall s, rows, start-up shares, busy s: the runs' wall times summed) of one sweep into ``out``."""
     t0 = time.perf_counter()
     code, counts = sweep.sweep(study, out, progress=False, **kw)
     wall = time.perf_counter() - t0
@@ -40,15 +50,16 @@ def timed_sweep(study, out, **kw):
     header, rows = results.read_csv(Path(out) / "results.csv")
     col = {h: i for i, h in enumerate(header)}
     shares = [float(r[col["setup_wall_time_s"]]) / float(r[col["wall_time_s"]]) for r in rows]
-    return wall, len(rows), shares
+    return wall, len(rows), shares, sum(float(r[col["wall_time_s"]]) for r in rows)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--points", type=int, default=12, help="points of the throughput sweep (paper_standup)")
+    ap.add_argument("--points", type=int, default=48, help="points of the throughput sweep (paper_standup)")
     ap.add_argument("--duration", type=float, default=3.0, help="simulated time per point, s")
     ap.add_argument("--walk-duration", type=float, default=7.2, help="simulated time per walk point, s")
+    ap.add_argument("--repeats", type=int, default=1, help="alternating repeats of the throughput sweeps (best)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_sweep-"))
     n = args.points
@@ -59,34 +70,52 @@ def main():
                       {"hydraulics.pressure_setpoint": [210e5]})
     timed_sweep(warm, tmp / "warm", workers=1)  # compiles the kernels (numba cache) if needed: not timed
 
-    out = {"cores": len(os.sched_getaffinity(0)), "points": n, "duration_s": args.duration}
-    wall1, _, share_ps = timed_sweep(st, tmp / "w1", workers=1)
-    wall2, _, _ = timed_sweep(st, tmp / "w2", workers=2)
+    out = {"cores": len(os.sched_getaffinity(0)), "points": n, "duration_s": args.duration,
+           "load_average_before": os.getloadavg()[0]}
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
-        walld, _, _ = timed_sweep(st, tmp / "dask", scheduler=cluster.scheduler_address)
-    same = results.read_csv(tmp / "w1" / "results.csv")[1] and all(
-        [r[:-2] for r in results.read_csv(tmp / d / "results.csv")[1]]
-        == [r[:-2] for r in results.read_csv(tmp / "w1" / "results.csv")[1]] for d in ("w2", "dask"))
-    out["throughput_points_per_s"] = {"local_1": n / wall1, "local_2": n / wall2, "dask_local_2": n / walld}
-    out["ratio_local_2_over_local_1"] = wall1 / wall2
-    out["ratio_dask_over_local_2"] = wall2 / walld
+    best = {}
+    for rep in range(args.repeats):  # alternating, best of the repeats (a shared machine)
+        for name, kw in (("local_1", {"workers": 1}), ("local_2", {"workers": 2}), ("dask_local_2", None)):
+            d = tmp / f"{name}-{rep}"
+            cpu0 = _cpu()
+            if kw is None:
+                with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=":0") as cluster:
+                    wall, _, share, busy = timed_sweep(st, d, scheduler=cluster.scheduler_address)
+            else:
+                wall, _, share, busy = timed_sweep(st, d, **kw)
+            cpu = _cpu() - cpu0  # Dask: with the cluster's start and stop
+            if name not in best or wall < best[name][0]:
+                best[name] = (wall, d, share, busy, cpu)
+    ref = [r[:-2] for r in results.read_csv(best["local_1"][1] / "results.csv")[1]]
+    same = all([r[:-2] for r in results.read_csv(b[1] / "results.csv")[1]] == ref for b in best.values())
+    out["throughput_points_per_s"] = {k: n / b[0] for k, b in best.items()}
+    out["ratio_local_2_over_local_1"] = best["local_1"][0] / best["local_2"][0]
+    out["ratio_dask_over_local_2"] = best["local_2"][0] / best["dask_local_2"][0]
+    # the share of the workers' time spent inside runs (the rest: worker start, imports, the engine)
+    out["worker_busy_fraction"] = {k: b[3] / (b[0] * (1 if k == "local_1" else 2)) for k, b in best.items()}
+    # CPU seconds the sweep got (this process + its workers) per wall second: on a shared machine, how many of
+    # the cores it had; the throughput ratios are only meaningful where local_2 got close to 2
+    out["cores_obtained"] = {k: b[4] / b[0] for k, b in best.items()}
+    out["cpu_s_per_point"] = {k: b[4] / n for k, b in best.items()}
     out["results_identical_non_timing_columns"] = bool(same)
+    share_ps = best["local_1"][2]
+    out["load_average_after"] = os.getloadavg()[0]
 
     walk_sets = [f"duration={args.walk_duration}"]
-    gains = {"hydraulics.loop_gain": [13.0, 15.0, 17.0, 19.0]}
+    gains = {"hydraulics.loop_gain": [12.0, 13.0, 14.0, 15.0, 16.0, 17.0]}  # 6 walks: the median is not a
+    # worker's first run (which also loads the kernels, once per worker)
     cached = study_file(tmp, "walk_cached", "scenarios/walk.toml", walk_sets, gains)
     off = study_file(tmp, "walk_off", "scenarios/walk.toml", walk_sets, gains, solve_cache="off")
     timed_sweep(study_file(tmp, "walk_fill", "scenarios/walk.toml", ["duration=0.05"], {"hydraulics.loop_gain":
                 [15.0]}), tmp / "walk_cached", workers=1)  # fills DIR/cache with the walk's solve: not timed
-    wall_c, _, share_c = timed_sweep(cached, tmp / "walk_cached", workers=2, force=True)
-    wall_o, _, share_o = timed_sweep(off, tmp / "walk_off", workers=2)
+    wall_c, _, share_c, _ = timed_sweep(cached, tmp / "walk_cached", workers=2, force=True)
+    wall_o, _, share_o, _ = timed_sweep(off, tmp / "walk_off", workers=2)
     out["startup_share_median"] = {"paper_standup": statistics.median(share_ps),
                                    "walk_solve_cached": statistics.median(share_c),
                                    "walk_solve_cache_off": statistics.median(share_o)}
-    out["walk_sweep_wall_s"] = {"solve_cached": wall_c, "solve_cache_off": wall_o, "points": 4,
+    out["walk_sweep_wall_s"] = {"solve_cached": wall_c, "solve_cache_off": wall_o, "points": 6,
                                 "duration_s": args.walk_duration}
     if args.json:
         print(json.dumps(out, indent=1))

@@ -137,6 +137,8 @@ def _cmd_sweep(args):
                                resume=args.resume, force=args.force, video=args.video)
     print(f"{sum(counts.values())} points: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
           + f"; results: {Path(args.out) / 'results.csv'}")
+    if code:
+        sys.stderr.write(f"interrupted; the finished points are kept: --resume finishes {args.out}\n")
     return code
 
 
@@ -146,6 +148,8 @@ def _cmd_optimize(args):
     code, best = optimize.optimize(args.study, args.out, args.trials, workers=args.workers,
                                    scheduler=args.scheduler)
     print(best)
+    if code:
+        sys.stderr.write(f"interrupted; the finished trials are kept: the same command resumes {args.out}\n")
     return code
 
 

@@ -264,11 +264,9 @@ def test_optimize_smoke_writes_trials_pareto_and_a_runnable_best(tmp_path):
     out = tmp_path / "opt"
     res = exo("optimize", SMOKE_OPT, "--out", out, "--trials", 4, "--workers", 2)
     assert res.returncode == 0, res.stderr
-    res = exo("optimize", SMOKE_OPT, "--out", out, "--trials", 6, "--workers", 2)  # resumed: 2 more
-    assert res.returncode == 0, res.stderr
     header, rows = results.read_csv(out / "trials.csv")
     col = {h: i for i, h in enumerate(header)}
-    assert [int(r[0]) for r in rows] == list(range(6)) and all(r[col["status"]] == "ok" for r in rows)
+    assert [int(r[0]) for r in rows] == list(range(4)) and all(r[col["status"]] == "ok" for r in rows)
     relief = 230e5  # params pump.relief_pressure of models/hydraulics.toml
     for r in rows:  # the constraints as the study file states them, recomputed from the metrics
         ok = float(r[col["worst_rms_tracking_m"]]) <= 2e-3 and float(r[col["peak_pressure_Pa"]]) <= relief
@@ -284,7 +282,11 @@ def test_optimize_smoke_writes_trials_pareto_and_a_runnable_best(tmp_path):
     assert dict(sc.params)["params.cylinder.knee.bore"] == float(best[col["params.cylinder.knee.bore"]])
     bundle = out / best[col["bundles"]]
     assert scn.load(bundle / "scenario.toml") == sc  # best.toml is the scenario that ran
-    # the trials depend on the study file (seed, batch), not on the workers: the same six with one worker
-    res = exo("optimize", SMOKE_OPT, "--out", tmp_path / "one", "--trials", 6, "--workers", 1)
-    assert res.returncode == 0, res.stderr
-    assert table(tmp_path / "one" / "trials.csv", 1) == table(out / "trials.csv", 1)
+    # the trials depend on the study file (seed, batch), not on the workers nor on a resume: 2 trials on one
+    # worker, then resumed to 4, are the same four
+    one = tmp_path / "one"
+    for n in (2, 4):
+        res = exo("optimize", SMOKE_OPT, "--out", one, "--trials", n, "--workers", 1)
+        assert res.returncode == 0, res.stderr
+    assert table(one / "trials.csv", 1) == table(out / "trials.csv", 1)
+    assert len(list((one / "points").glob("*.json"))) == 4  # each trial's run once
