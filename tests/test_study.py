@@ -169,7 +169,7 @@ def _alive(pid):
 
 
 @pytest.mark.slow
-def test_sweep_same_results_with_one_worker_and_a_dask_cluster(tmp_path, reference):
+def test_sweep_same_results_on_a_dask_cluster(tmp_path, reference):
     ref_dir, ref = reference
     header, rows = ref
     assert header == ["hydraulics.pressure_setpoint", "params.cylinder.knee.bore", "status", *results.CSV_METRICS,
@@ -181,10 +181,7 @@ def test_sweep_same_results_with_one_worker_and_a_dask_cluster(tmp_path, referen
         assert float(r[3]) == s["pump"]["energy_J"]
         assert float(r[7]) == max(c["peak_pressure_Pa"] for c in s["cylinders"].values())
         assert not (ref_dir / r[-1] / "plots").exists() and not (ref_dir / r[-1] / "video.mp4").exists()
-    res = exo("sweep", SMOKE, "--out", tmp_path / "one", "--workers", 1)
-    assert res.returncode == 0, res.stderr
-    assert table(tmp_path / "one" / "results.csv") == ref
-
+    # (one worker: test_killed_sweep_resumes_and_runs_each_point_once, which runs the smoke sweep on one)
     sched_file = tmp_path / "scheduler.json"
     dask = str(Path(sys.executable).with_name("dask"))
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -221,6 +218,8 @@ def test_sweep_same_results_with_one_worker_and_a_dask_cluster(tmp_path, referen
 
 @pytest.mark.slow
 def test_killed_sweep_resumes_and_runs_each_point_once(tmp_path, reference):
+    """Killed (SIGKILL) after its first point, resumed: the finished points are not rerun, and results.csv equals
+    the uninterrupted sweep on 2 workers (the reference) cell for cell, timings aside: one worker = two."""
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "exo_mj", "sweep", str(SMOKE), "--out", str(out), "--workers",
                              "1"], cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -244,7 +243,7 @@ def test_killed_sweep_resumes_and_runs_each_point_once(tmp_path, reference):
     assert workers and not any(_alive(w) for w in workers)
     res = exo("sweep", SMOKE, "--out", out)  # no --resume: refused
     assert res.returncode == 2 and "--resume" in res.stderr
-    res = exo("sweep", SMOKE, "--out", out, "--resume", "--workers", 2)
+    res = exo("sweep", SMOKE, "--out", out, "--resume", "--workers", 1)  # every point on one worker
     assert res.returncode == 0, res.stderr
     assert f"{len(before)} done before, {4 - len(before)} to run" in res.stdout
     after = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")}
@@ -254,6 +253,31 @@ def test_killed_sweep_resumes_and_runs_each_point_once(tmp_path, reference):
     res = exo("sweep", SMOKE, "--out", out, "--resume")  # all done: nothing runs, same results
     assert res.returncode == 0 and "0 to run" not in res.stdout and table(out / "results.csv") == reference[1]
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")} == after
+
+
+@pytest.mark.slow
+def test_failed_and_diverged_points_are_rows_and_the_sweep_goes_on(tmp_path):
+    """paper_walk, 0.3 s: 100 kN load amplitudes push a chamber beyond 1.5 x the relief setting within ~10 ms
+    (diverged, bundle kept and marked INCOMPLETE); one lumped mass instead of ten cannot start (failed, no
+    bundle); list-valued keys are study variables too."""
+    p = tmp_path / "s.toml"
+    p.write_text('[study]\nbase = "scenarios/paper_walk.toml"\nset = ["duration=0.3"]\n[vary]\n'
+                 '"motion.lumped_mass" = [[], [1.0]]\n'
+                 '"motion.leg_load_amplitude" = [[1500.0, 1000.0, 1200.0], [1e5, 1e5, 1e5]]\n')
+    res = exo("sweep", p, "--out", tmp_path / "o", "--workers", 2)
+    assert res.returncode == 0, res.stderr
+    header, rows = results.read_csv(tmp_path / "o" / "results.csv")
+    col = {h: i for i, h in enumerate(header)}
+    assert [r[:2] for r in rows] == [["[]", "[1500.0, 1000.0, 1200.0]"], ["[]", "[100000.0, 100000.0, 100000.0]"],
+                                     ["[1.0]", "[1500.0, 1000.0, 1200.0]"], ["[1.0]", "[100000.0, 100000.0, 100000.0]"]]
+    assert [r[col["status"]] for r in rows] == ["ok", "diverged", "failed", "failed"]
+    assert float(rows[0][col["pump.energy_J"]]) > 0
+    assert "pressure above 1.5 x relief" in rows[1][col["reason"]] and rows[1][col["pump.energy_J"]] == ""
+    assert (tmp_path / "o" / rows[1][col["bundle"]] / "INCOMPLETE").exists()
+    for r in rows[2:]:
+        assert "needs 10 values" in r[col["reason"]] and r[col["bundle"]] == ""
+    assert sorted(p.name for p in (tmp_path / "o" / "runs").iterdir()) == sorted(
+        r[col["bundle"]].removeprefix("runs/") for r in rows[:2])
 
 
 # ---------------------------------------------------------------------------------------------------------------
