@@ -229,7 +229,7 @@ def build_parser():
     s = sub.add_parser("sweep", help="run every point of a study (docs/design-study.md) in parallel")
     s.add_argument("study", help="study TOML")
     s.add_argument("--out", required=True, help="study directory (results.csv, points/, runs/)")
-    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores; 0: this process)")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster (tcp://host:8786)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="finish the study in --out (finished points are kept)")
@@ -242,7 +242,7 @@ def build_parser():
     s.add_argument("--out", required=True, help="study directory (journal, trials.csv, pareto.png, best.toml); "
                    "an existing one is resumed")
     s.add_argument("--trials", type=int, required=True, help="finished trials wanted in all (resumed ones count)")
-    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores; 0: this process)")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster (tcp://host:8786)")
     s.set_defaults(func=_cmd_optimize)
     return p

@@ -254,7 +254,7 @@ def make_executor(workers=None, scheduler=None):
     if workers is None:
         workers = default_workers()
     if workers < 0 or workers > 1024:
-        raise InputError("command line", "--workers", f"{workers} out of range; allowed [1, 1024]")
+        raise InputError("command line", "--workers", f"{workers} out of range; allowed [0, 1024] (0: in this process)")
     return InProcess() if workers == 0 else LocalProcesses(workers)
 
 
