@@ -56,7 +56,7 @@ def _cmd_valve_step(args):
     for p in pressures:
         if not 20.0 <= p <= 315.0:
             raise InputError("command line", "--supply-pressure", f"{p:g} bar out of range; allowed [20, 315] bar")
-    data = benches.valve_step_report(args.out, pressures, params=_load_params_arg(args))
+    data = benches.valve_step_report(args.out, pressures, params=_load_params_arg(args), valve_type=args.valve_type)
     print(benches.format_valve_step(data))
     print(f"wrote {Path(args.out) / 'valve_step.json'} and valve_step.png")
     return 0
@@ -67,9 +67,12 @@ def _cmd_valve_freq(args):
 
     if not 20.0 <= args.supply_pressure <= 315.0:
         raise InputError("command line", "--supply-pressure", "allowed [20, 315] bar")
-    d = benches.valve_freq_report(args.out, args.supply_pressure, params=_load_params_arg(args))
-    print(f"-3 dB at {d['f_minus3dB_Hz']:.0f} Hz, -90 deg at {d['f_minus90deg_Hz']:.0f} Hz "
-          f"({args.supply_pressure:.0f} bar); wrote {Path(args.out) / 'valve_freq.png'}")
+    if not 0.0 < args.amplitude <= 100.0:
+        raise InputError("command line", "--amplitude", f"{args.amplitude:g} % out of range; allowed (0, 100] %")
+    d = benches.valve_freq_report(args.out, args.supply_pressure, params=_load_params_arg(args),
+                                  valve_type=args.valve_type, amplitude_fraction=args.amplitude / 100.0)
+    print(f"{args.valve_type}, +-{args.amplitude:g} %: -3 dB at {d['f_minus3dB_Hz']:.0f} Hz, -90 deg at "
+          f"{d['f_minus90deg_Hz']:.0f} Hz ({args.supply_pressure:.0f} bar); wrote {Path(args.out) / 'valve_freq.png'}")
     return 0
 
 
@@ -165,6 +168,12 @@ def _progress_printer(label):
     return report
 
 
+def _valve_type_names():
+    from exo_mj.hydraulics.valves import VALVE_TYPES
+
+    return tuple(VALVE_TYPES)
+
+
 def build_parser():
     p = _Parser(prog="exo-mj", description="Servo-hydraulic exoskeleton simulation (MuJoCo body + paper hydraulics)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -175,14 +184,21 @@ def build_parser():
     s.add_argument("--toml", action="store_true", help="print as a parameter TOML file")
     s.set_defaults(func=_cmd_params)
 
+    valve_types = _valve_type_names()
     s = sub.add_parser("valve-step", help="spool step response (paper Fig. 12)")
     s.add_argument("--supply-pressure", type=float, action="append", metavar="BAR")
+    s.add_argument("--valve-type", default="nozzle_flapper", choices=valve_types,
+                   help="servo-valve type (exo_mj.hydraulics.valves.VALVE_TYPES)")
     s.add_argument("--params", default=None, help="parameter TOML")
     s.add_argument("--out", default="runs/valve-step")
     s.set_defaults(func=_cmd_valve_step)
 
     s = sub.add_parser("valve-freq", help="valve Bode plot with -3 dB and -90 deg frequencies")
     s.add_argument("--supply-pressure", type=float, default=210.0, metavar="BAR")
+    s.add_argument("--valve-type", default="nozzle_flapper", choices=valve_types,
+                   help="servo-valve type (exo_mj.hydraulics.valves.VALVE_TYPES)")
+    s.add_argument("--amplitude", type=float, default=10.0, metavar="PERCENT",
+                   help="input amplitude, %% of rated (catalogues: +-5, +-25, +-100)")
     s.add_argument("--params", default=None)
     s.add_argument("--out", default="runs/valve-freq")
     s.set_defaults(func=_cmd_valve_freq)

@@ -105,7 +105,8 @@ class Motion(_Section):
     leg_frequency: float = key(2.0, "Hz", 0.0, 50.0, "paper_walk: leg load and input frequency (paper: 2 Hz)")
     arm_frequency: float = key(1.0, "Hz", 0.0, 50.0, "paper_walk: arm load and input frequency (paper: 1 Hz)")
     walk_amplitude: float = key(0.25, "-", 0.0, 0.5, "paper_walk: rod swing amplitude as a fraction of stroke")
-    standup_travel: float = key(0.6, "-", 0.0, 0.95, "paper_standup: rod travel as a fraction of stroke")
+    standup_travel: float = key(0.6, "-", 0.0, 0.95, "paper_standup: rod travel as a fraction of stroke (0: the "
+                                "posture held)", lo_open=False)
     lumped_mass: tuple = key([], "kg", 0.0, 1e4, "paper modes: moving mass per cylinder (empty: from the body's "
                              "tendon-space inertia at the start posture)", lo_open=False)
 
@@ -145,12 +146,12 @@ class Hydraulics(_Section):
                           choices=_valve_type_names)
     load_signal: str = key("port_pressures", doc="load_sensing: the measured load, pressure transducers at the "
                            "cylinder ports or a load detector (the force of each cylinder)", choices=_load_signals)
-    load_margin: float = key(20e5, "Pa", 0.0, 100e5, "load_sensing: margin above the highest required supply "
+    load_margin: float = key(15e5, "Pa", 0.0, 100e5, "load_sensing: margin above the highest required supply "
                              "(docs/pressure-control.md#margin)", lo_open=False)
-    load_decay_time: float = key(0.3, "s", 0.0, 10.0, "load_sensing: decay time constant of the peak hold")
-    load_preview: float = key(0.05, "s", 0.0, 1.0, "load_sensing: feed-forward look-ahead along the planned "
+    load_decay_time: float = key(0.2, "s", 0.0, 10.0, "load_sensing: decay time constant of the peak hold")
+    load_preview: float = key(0.1, "s", 0.0, 1.0, "load_sensing: feed-forward look-ahead along the planned "
                               "reference (0: none)", lo_open=False)
-    load_valve_opening: float = key(0.6, "-", 0.0, 1.0, "load_sensing: fraction of the rated stroke at which a "
+    load_valve_opening: float = key(0.85, "-", 0.0, 1.0, "load_sensing: fraction of the rated stroke at which a "
                                     "drive's demanded flow must pass")
     load_flow_compensation: bool = key(True, doc="load_sensing: scale each position loop's gain with the "
                                        "valve drop the supply leaves (the gains keep their design value)")

@@ -98,6 +98,9 @@ def format_summary(s, out):
     if s.get("compile_wall_time_s") is not None:
         lines.append(f"  start-up {s['setup_wall_time_s']:.1f} s, of which {s['compile_wall_time_s']:.1f} s compiling "
                      "the kernels (numba; cached after the first run)")
+    lines.append(f"  {s['valve_type']} valves, {s['pressure_control']} supply pressure: mean "
+                 f"{s['pump']['mean_supply_pressure_Pa'] / BAR:.1f} bar, pilot loss "
+                 f"{(s['pilot_share'] or 0) * 100:.1f} % of the pump energy")
     lines.append(f"  pump: mean power {(s['pump']['mean_power_W'] or 0) / 1e3:.2f} kW, min supply "
                  f"{s['pump']['min_supply_pressure_Pa'] / BAR:.1f} bar; efficiency (positive work) "
                  f"{(s['efficiency']['positive_work'] or 0) * 100:.1f} %, ledger residual "

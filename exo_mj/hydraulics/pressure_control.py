@@ -36,8 +36,7 @@ from exo_mj.hydraulics.layout import (D_AA, D_AB, D_KV, D_XRATED, NDRV, NPUMP, O
 LOAD_SIGNALS = ("port_pressures", "load_detector")
 
 # entries of the law's parameter vector and state vector
-(P_MARGIN, P_DECAY, P_PREVIEW, P_SIGNAL, P_LOOP, P_VTH, P_PMIN, P_PMAX, P_LAG, P_RATE, P_DT, P_FLOWCOMP,
- NP) = range(13)
+(P_MARGIN, P_DECAY, P_PREVIEW, P_SIGNAL, P_LOOP, P_VTH, P_PMIN, P_PMAX, P_LAG, P_RATE, P_FLOWCOMP, NP) = range(12)
 #: the lowest chamber pressure (Pa, gauge) the law keeps in a cylinder whose load drives the rod: 5 bar keeps the
 #: oil clear of air release (docs/pressure-control.md#the-requirement-of-one-drive)
 P_CHAMBER_MIN = 5e5
@@ -59,9 +58,9 @@ class PressureLaw:
         """Initialise the law at the present state; returns the setting (Pa) the run should start from."""
         return float(self.hs.S[S_PSET])
 
-    def bind_body(self, ref_lengths, body_dt, l_min):
-        """Body runs: the planned reference (cylinder lengths (nt, n) in m on the body grid of ``body_dt`` s, and
-        the retracted lengths (n,)), for a law that looks ahead."""
+    def bind_body(self, ref_lengths, body_dt):
+        """Body runs: the planned reference (cylinder lengths (nt, n) in m on the body grid of ``body_dt`` s), for
+        a law that looks ahead."""
 
     def update(self, t, k=0, settle=False):
         """One control step at time t (s; k: the body step's reference index, settle: True while settling)."""
@@ -117,7 +116,6 @@ class LoadSensing(PressureLaw):
         par[P_PMAX] = max(hs.params.pump.pressure_setpoint, pilot.min_setting)
         par[P_LAG] = 1.0 - math.exp(-self.dt / pilot.time_constant)
         par[P_RATE] = pilot.rate_limit * self.dt
-        par[P_DT] = self.dt
         par[P_FLOWCOMP] = 1.0 if hy.load_flow_compensation else 0.0
         self.par = par
         self.state = np.zeros(NST)
@@ -131,7 +129,7 @@ class LoadSensing(PressureLaw):
         self._steps = 0
         self._sum_cmd = 0.0
 
-    def bind_body(self, ref_lengths, body_dt, l_min):
+    def bind_body(self, ref_lengths, body_dt):
         self._body = (np.ascontiguousarray(ref_lengths, dtype=float), float(body_dt),
                       int(round(self.par[P_PREVIEW] / body_dt)))
 
@@ -144,9 +142,9 @@ class LoadSensing(PressureLaw):
 
     def start(self):
         """Hold the present requirement; the pilot stays at the present setting (returns the command, Pa)."""
+        self.state[ST_SET] = self.hs.S[S_PSET]  # first: the flow compensation reads the setting
         req = self._required(self.hs.t, 0)
         self.state[ST_HOLD] = req
-        self.state[ST_SET] = self.hs.S[S_PSET]
         return float(min(max(req, self.par[P_PMIN]), self.par[P_PMAX]))
 
     def set_start(self, p_set):
@@ -185,32 +183,46 @@ def make_pressure_law(hy, hs, dt):
 
 # ------------------------------------------------------------------------------------------------ compiled kernels
 @njit(cache=True, inline="always")
-def _drive_requirement(v, force, aa, ab, kx, v_th):
+def _drive_requirement(v, force, aa, ab, kx, v_th, margin, ps, p_a, p_b, measured):
     """Supply pressure (Pa) one drive needs to move at v (m/s, + extends) while exerting force (N, + extends),
     with its meter-in edge at most at the usable opening (flow gain kx, m^3/s per sqrt(Pa)).
 
     The four edges of a critically lapped spool open alike, so the meter-out drop is (A_out / A_in)^2 times the
-    meter-in drop dp, and the force balance fixes the chambers. Extending (Q = A_a v, dp = (Q / kx)^2):
-    p_s >= F / A_a + (1 + r^3) dp, and, for the cap chamber to stay at P_CHAMBER_MIN or above when the load pulls,
-    p_s >= ((1 + r^3) P_CHAMBER_MIN - F / A_a) / r^3. Retracting (Q = A_b |v|): p_s >= -F / A_b + (1 + 1 / r^3) dp
-    and p_s >= r^2 F / A_a + (1 + r^3) P_CHAMBER_MIN (r = A_b / A_a). Below v_th the drive holds: the
-    load-bearing chamber's pressure F / A_a or -F / A_b counts, blended in linearly (no switching on the sign of a
-    small velocity).
+    meter-in drop dp, and the force balance fixes the chambers (r = A_b / A_a). Flow: extending (Q = A_a v,
+    dp = (Q / kx)^2) p_s >= F / A_a + (1 + r^3) dp; retracting (Q = A_b |v|) p_s >= -F / A_b + (1 + 1 / r^3) dp.
+    Chamber: the fed chamber must stay at P_CHAMBER_MIN or above when the load drives the rod; the balance gives
+    p_a = (F / A_a + r^3 p_s) / (1 + r^3) extending and p_b = (p_s - r^2 F / A_a) / (1 + r^3) retracting, hence
+    p_s >= ((1 + r^3) P_CHAMBER_MIN - F / A_a) / r^3 resp. r^2 F / A_a + (1 + r^3) P_CHAMBER_MIN. With the port
+    transducers (``measured``) the same limit is taken from the measured fed-chamber pressure and supply ps, whose
+    slopes are exactly these (p_s + (P_CHAMBER_MIN - p_a) (1 + r^3) / r^3 resp. p_s + (P_CHAMBER_MIN - p_b)
+    (1 + r^3)): equal in steady motion, and right in the transients the quasi-static balance misses (the
+    chambers' compressibility). Below v_th the drive holds: the load-bearing chamber's pressure F / A_a or -F / A_b
+    counts, blended in linearly (no switching on the sign of a small velocity). The margin (Pa) goes on top of
+    every term: it covers the regulator's droop and the pilot's lag behind a rising requirement (a fed chamber under
+    an overrunning load loses r^3 / (1 + r^3), about a third, of any shortfall of the supply) and what the measured
+    signals do not yet contain.
     """
     r = ab / aa
     r3 = r * r * r
-    pc = P_CHAMBER_MIN * (1.0 + r3)
     if v >= 0.0:
         dp = (aa * v / kx) ** 2
-        p_move = max(force / aa + (1.0 + r3) * dp, (pc - force / aa) / r3)
+        if measured:
+            p_chamber = ps + (P_CHAMBER_MIN - p_a) * (1.0 + r3) / r3
+        else:
+            p_chamber = (P_CHAMBER_MIN * (1.0 + r3) - force / aa) / r3
+        p_move = max(force / aa + (1.0 + r3) * dp, p_chamber)
     else:
         dp = (ab * v / kx) ** 2
-        p_move = max(-force / ab + (1.0 + 1.0 / r3) * dp, r * r * force / aa + pc)
+        if measured:
+            p_chamber = ps + (P_CHAMBER_MIN - p_b) * (1.0 + r3)
+        else:
+            p_chamber = r * r * force / aa + P_CHAMBER_MIN * (1.0 + r3)
+        p_move = max(-force / ab + (1.0 + 1.0 / r3) * dp, p_chamber)
     p_hold = force / aa if force >= 0.0 else -force / ab
     w = abs(v) / v_th
     if w > 1.0:
         w = 1.0
-    return (1.0 - w) * p_hold + w * p_move
+    return (1.0 - w) * p_hold + w * p_move + margin
 
 
 @njit(cache=True, inline="always")
@@ -239,7 +251,9 @@ def _force(y, b, avg, i, geom, signal):
 def _gain(ps, v, force, i, geom, par, U):
     """Flow compensation: the position loop's gain factor U[i, U_KPON] (loop gain and velocity feed-forward
     together), so that the drive keeps the flow gain per unit demand it has at the design supply, at which the
-    amplifier gains are set (clamped to [0.5, 3])."""
+    amplifier gains are set (clamped to [0.5, 3]). ps: the pilot's present setting (Pa), the supply the controller
+    has chosen; a dip of the supply where the pump runs out of flow is not compensated (opening the valves further
+    would not give more flow)."""
     if par[P_FLOWCOMP] > 0.5:
         g = _gain_ratio(ps, par[P_PMAX], v, force, geom[i, 0], geom[i, 1])
         U[i, U_KPON] = min(max(g, 0.5), 3.0)
@@ -247,7 +261,7 @@ def _gain(ps, v, force, i, geom, par, U):
 
 @njit(cache=True, inline="always")
 def _finish_requirement(req, drive, par, st):
-    st[ST_REQ] = req + par[P_MARGIN]
+    st[ST_REQ] = req
     st[ST_DRIVE] = drive
     return st[ST_REQ]
 
@@ -271,11 +285,12 @@ def required_prescribed(t, y, S, U, avg, geom, par, st):
         v_now = vref + par[P_LOOP] * (zref - y[b + Z])
         force = _force(y, b, avg, i, geom, signal)
         for v in (v_now, vahead):
-            req = _drive_requirement(v, force, geom[i, 0], geom[i, 1], geom[i, 2], par[P_VTH])
+            req = _drive_requirement(v, force, geom[i, 0], geom[i, 1], geom[i, 2], par[P_VTH], par[P_MARGIN],
+                                     y[PS], y[b + PA], y[b + PB], signal == 0)
             if req > best:
                 best = req
                 drive = i
-        _gain(y[PS], v_now, force, i, geom, par, U)
+        _gain(st[ST_SET], v_now, force, i, geom, par, U)
     return _finish_requirement(best, drive, par, st)
 
 
@@ -296,11 +311,12 @@ def required_body(y, U, avg, ref, k, ahead, body_dt, geom, par, st):
         vahead = (ref[ka + 1, i] - ref[ka, i]) / body_dt
         force = _force(y, b, avg, i, geom, signal)
         for v in (v_now, vahead):
-            req = _drive_requirement(v, force, geom[i, 0], geom[i, 1], geom[i, 2], par[P_VTH])
+            req = _drive_requirement(v, force, geom[i, 0], geom[i, 1], geom[i, 2], par[P_VTH], par[P_MARGIN],
+                                     y[PS], y[b + PA], y[b + PB], signal == 0)
             if req > best:
                 best = req
                 drive = i
-        _gain(y[PS], v_now, force, i, geom, par, U)
+        _gain(st[ST_SET], v_now, force, i, geom, par, U)
     return _finish_requirement(best, drive, par, st)
 
 

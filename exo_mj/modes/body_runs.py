@@ -45,7 +45,7 @@ def build_body_simulation(sc):
                             valve_type=sc.hydraulics.valve_type)
     law = make_pressure_law(sc.hydraulics, sim.hs, dt)
     if law.updates:  # the constant law never touches the setting: no call at all
-        law.bind_body(ref.lengths, dt, sim.l_min)
+        law.bind_body(ref.lengths, dt)
         sim.pressure_law = law
     sim.law_summary = law.summary
     return model, ref, sim

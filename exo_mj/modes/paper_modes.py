@@ -122,6 +122,7 @@ def _start_at_the_laws_setting(sc, hs, law, setup, strokes, types, rounds=4):
             break
         if hasattr(law, "set_start"):
             law.set_start(p)
+        hs.y[M.PS] = p  # the supply starts the solve at the new setting
         setup(sc, hs, strokes, types)
     hs.avg[:] = hs.evaluate()[1]
     law.start()

@@ -1,0 +1,156 @@
+"""The valve-type registry and the direct-drive valve (issue 11): catalogue step, no pilot flow, the same rated
+flow as the nozzle-flapper valve, mass and energy books, the block Jacobian and the start-up check with its frozen
+states. Every expected value is recomputable from the parameters or the cited catalogue figure."""
+
+import math
+
+import numpy as np
+import pytest
+
+from exo_mj.hydraulics import experiments as E
+from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics.equilibrium import hold_reference, solve_equilibrium
+from exo_mj.hydraulics.network import HydraulicSystem
+from exo_mj.hydraulics.params import HydraulicParams
+from exo_mj.hydraulics.stability import check_substep
+from exo_mj.hydraulics.valves import VALVE_TYPES
+from exo_mj.hydraulics.valves.direct_drive import FROZEN
+from exo_mj.units import BAR, LPM
+
+TABLE3_LOADS = np.array([4038, 2960, 2960, 4038, 2960, 2960, 4230, 2342, 4230, 2342.0])  # N, paper Table 3
+DDV = "direct_drive"
+
+
+@pytest.fixture(scope="module")
+def ddv_steps():
+    return {p: E.valve_step(p * BAR, valve_type=DDV, duration=0.05) for p in (70, 210)}
+
+
+def test_direct_drive_step_in_catalogue_class(ddv_steps):
+    """Moog D633 class: 0-100 % of the stroke in about 12 ms, read as the time to 90 % of the final position
+    (docs/sources.md#direct-drive-valve). The catalogue gives a typical figure, not a bound, so +-25 % is accepted
+    (9-15 ms); the model's own spread between 70 and 210 bar is the flow force on the blocked ports (5 %)."""
+    for p, r in ddv_steps.items():
+        assert 9e-3 <= r["t90_s"] <= 15e-3, f"{p} bar: t90 {r['t90_s'] * 1e3:.1f} ms"
+    # a direct drive's dynamics do not depend on the supply (Moog D636 page, docs/sources.md#direct-drive-valve);
+    # the nozzle-flapper valve's t90 changes by ~1.5x over the same range (tests/test_hydraulics.py)
+    assert abs(ddv_steps[70]["t90_s"] / ddv_steps[210]["t90_s"] - 1.0) < 0.10
+    # the spring-compensated position loop puts the unloaded spool at the rated stroke for the rated current
+    x_r = HydraulicParams().valve.rated_stroke
+    assert ddv_steps[210]["final_spool_m"] == pytest.approx(x_r, rel=0.01)
+
+
+def test_direct_drive_has_no_pilot_flow_or_pilot_loss(ddv_steps):
+    for r in ddv_steps.values():
+        assert r["pilot_flow_m3s"] == 0.0 and r["pilot_power_W"] == 0.0
+    hs = HydraulicSystem(valve_type=DDV)
+    rng = np.random.default_rng(2)
+    y = hs.rest_state()
+    for i in range(hs.n):
+        y[hs.drive_index(i, M.XS)] = rng.uniform(-2e-4, 2e-4)
+        y[hs.drive_index(i, M.I_)] = rng.uniform(-0.5, 0.5)
+    dydt, O, _ = hs.evaluate(0.0, y)
+    assert not O[:, M.O_QPILOT].any() and not O[:, M.O_PPILOT].any()
+
+
+def test_direct_drive_rated_flow_equals_the_nozzle_flapper_valves():
+    """Same metering edges and rated stroke; the position loop's stiffness K_f K_x = 2e5 N/m gives the flow-force
+    droop of the nozzle-flapper valve, so both pass 10 l/min at 70 bar valve drop (within the catalogue's 5 %)."""
+    q_dd, _ = E.rated_flow(valve_type=DDV)
+    q_nf, _ = E.rated_flow()
+    assert q_dd == pytest.approx(10 * LPM, rel=0.05)
+    assert q_dd == pytest.approx(q_nf, rel=0.02)
+
+
+def test_frozen_states_and_their_rates():
+    hs = HydraulicSystem(valve_type=DDV)
+    assert hs.n_active_states == 116 - 10 * len(FROZEN) == 76
+    assert VALVE_TYPES[DDV].frozen == FROZEN and not VALVE_TYPES[DDV].has_pilot
+    # the reduced fidelity level does not apply to a valve without pilot stage: the same states
+    assert HydraulicSystem(valve_type=DDV, fidelity="reduced").n_active_states == 76
+    dydt, _, _ = hs.evaluate()
+    for i in range(hs.n):
+        for k in FROZEN:
+            assert dydt[hs.drive_index(i, k)] == 0.0
+
+
+def test_mass_conservation_with_the_direct_drive_valve():
+    """Net inflow = (V/beta) dp/dt + dV/dt at every cylinder chamber and at the supply line, which feeds the ten
+    valves' edges and nothing else (no pilot)."""
+    rng = np.random.default_rng(5)
+    p = HydraulicParams()
+    hs = HydraulicSystem(p, valve_type=DDV)
+    beta = p.fluid.bulk_modulus
+    for trial in range(5):
+        y = hs.rest_state()
+        y[M.PS] = rng.uniform(50, 200) * BAR
+        for i, c in enumerate(hs.cylinders):
+            b = hs.drive_index(i, 0)
+            y[b + M.PA], y[b + M.PB] = rng.uniform(5, 150, 2) * BAR
+            y[b + M.XS] = rng.uniform(-2.5e-4, 2.5e-4)
+            y[b + M.VS] = rng.uniform(-0.05, 0.05)
+            y[b + M.Z] = rng.uniform(0.1, 0.9) * c.stroke
+            y[b + M.V] = rng.uniform(-0.2, 0.2)
+        dydt, O, OG = hs.evaluate(0.0, y)
+        for i, c in enumerate(hs.cylinders):
+            b = hs.drive_index(i, 0)
+            va = c.dead_volume_a + c.area_a * y[b + M.Z]
+            vb = c.dead_volume_b + c.area_b * (c.stroke - y[b + M.Z])
+            q_leak = c.leakage * (y[b + M.PA] - y[b + M.PB])
+            assert O[i, M.O_QA] - q_leak == pytest.approx(va / beta * dydt[b + M.PA] + c.area_a * y[b + M.V],
+                                                           rel=1e-10, abs=1e-16)
+            assert O[i, M.O_QB] + q_leak == pytest.approx(vb / beta * dydt[b + M.PB] - c.area_b * y[b + M.V],
+                                                           rel=1e-10, abs=1e-16)
+        lhs = OG[M.OG_QPUMP] - O[:, M.O_QSUP].sum() - OG[M.OG_QREG] - OG[M.OG_QRELIEF]
+        assert lhs == pytest.approx(p.supply.volume / p.supply.bulk_modulus * dydt[M.PS], rel=1e-10, abs=1e-16)
+
+
+def _held(valve_type):
+    hs = HydraulicSystem(valve_type=valve_type)
+    hs.set_prescribed_masses([40.0] * 10)
+    strokes = np.array([c.stroke for c in hs.cylinders])
+    hold_reference(hs, solve_equilibrium(hs, 0.2 * strokes, TABLE3_LOADS))
+    return hs, strokes
+
+
+def test_direct_drive_ledger_closes_and_the_start_up_check_passes():
+    """One second of the paper's stand-up motion against Table 3's loads with ROS34PW2 at 250 us: the books close
+    to round-off with no pilot term, the rods track, and the start-up check (its block Jacobian without the frozen
+    states) accepts the production sub-step."""
+    hs, strokes = _held(DDV)
+    info = check_substep(hs, 250e-6, integrator="rosw")
+    assert info["stable_at_margin"] and info["rosw_spectral_radius"] <= 1.0
+    amp = 0.2 * strokes
+    z0 = hs.U[:, M.U_C0].copy()
+    hs.set_reference(z0 + amp, amp=amp, omega=2 * math.pi / 2.0, phase=-math.pi / 2, t0=0.0)
+    hs.reset_ledger()
+    for _ in range(1000):
+        hs.step_rosw(1e-3, 250e-6)
+    books = hs.ledger()
+    assert books["pump_energy"] > 0 and books["pilot_loss"] == 0.0
+    assert abs(books["relative_residual"]) < 1e-10
+    assert not hs.clamps.any()
+    z = hs.y[[hs.drive_index(i, M.Z) for i in range(10)]]
+    np.testing.assert_allclose(z, hs.reference_at(hs.t), atol=3e-3)  # m
+
+
+def test_block_jacobian_of_the_direct_drive_valve():
+    """The block Jacobian equals those entries of the full central-difference Jacobian (as for the nozzle-flapper
+    valve, tests/test_hydraulics.py), and the frozen states' rows and columns are zero in both."""
+    hs, _ = _held(DDV)
+    hs.set_reference(hs.U[:, M.U_C0], c1=0.05)
+    for _ in range(20):
+        hs.step_rosw(1e-3, 250e-6)
+    hs.refresh_jacobian(250e-6)
+    J, Jb = hs.jacobian(), hs.block_jacobian_matrix()
+    frozen = ~hs.active_state_mask()
+    assert not J[frozen].any() and not Jb[frozen].any() and not Jb[:, frozen].any()
+    inside = np.zeros(J.shape, dtype=bool)
+    inside[:M.NPUMP, :M.NPUMP] = True
+    for i in range(hs.n):
+        b = hs.drive_index(i, 0)
+        inside[b:b + M.NDRV, b:b + M.NDRV] = True
+        inside[b:b + M.NDRV, M.PS] = True
+    big = inside & (np.abs(J) > 1e-9 * np.abs(J).max())
+    rel = np.abs(Jb - J)[big] / np.abs(J)[big]
+    assert rel.max() < 5e-3 and np.median(rel) < 1e-6
