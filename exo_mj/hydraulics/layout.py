@@ -64,7 +64,8 @@ S_PSET, S_T0, S_QLOAD, NS = 0, 1, 2, 3
 
 # --- per-drive inputs U[i, ...] -------------------------------------------------------------------------------
 # reference z_ref(t) = c0 + c1 (t - t0) + a sin(w t + ph); load P_eo(t) = l0 + l1 (t - t0) + la sin(lw t + lph);
-# U_ABIAS: rod acceleration bias (m/s^2); U_IBIAS: bias current (A); U_KPON: 1 closes the position loop, 0 opens it
+# U_ABIAS: rod acceleration bias (m/s^2); U_IBIAS: bias current (A); U_KPON: gain factor of the position loop (1 closes
+# it at its design gains, 0 opens it; the load-sensing law's flow compensation scales it)
 (U_C0, U_C1, U_A, U_W, U_PH, U_L0, U_L1, U_LA, U_LW, U_LPH, U_ABIAS, U_IBIAS, U_KPON, NU) = range(14)
 
 # --- per-drive outputs O[i, ...] ------------------------------------------------------------------------------

@@ -10,11 +10,13 @@ during a run. :data:`PRESSURE_LAWS` maps the scenario's ``hydraulics.pressure_co
   valve's usable opening), takes the highest, adds the margin, holds peaks (fast rise, decay with
   ``hydraulics.load_decay_time``) and looks ``hydraulics.load_preview`` ahead along the planned motion. The
   command goes to the electro-proportional pressure pilot (``params.pressure_pilot``), which moves the preload
-  with a first-order lag and a rate limit. docs/pressure-control.md has the derivation and the figures.
+  with a first-order lag and a rate limit. With ``hydraulics.load_flow_compensation`` it also scales each
+  position loop's gain (``U[:, U_KPON]``) so that the loop keeps its design gain at the lower supply.
+  docs/pressure-control.md has the derivation and the figures.
 
 A law runs at the control rate: once per body step in body runs (:class:`exo_mj.coupling.CoupledSimulation`
-calls it after the rod sync), once per record step in the prescribed modes. Its per-step work is one compiled
-kernel call.
+calls it after the rod sync), once per record step in the prescribed modes. Its per-step work is two compiled
+kernel calls (the requirement, then the peak hold and the pilot).
 
 To add a law: a class with the interface of :class:`PressureLaw` (constructor ``(hy, hs, dt)`` with the
 scenario's ``[hydraulics]`` section, the :class:`~exo_mj.hydraulics.network.HydraulicSystem` and the control
