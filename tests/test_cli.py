@@ -17,8 +17,33 @@ RUN = ("run", "--no-plots")  # no test here reads the PNG plots: skip them (seco
 
 
 def exo(*args, cwd=REPO):
+    """The command line in a fresh process, as a user runs it."""
     return subprocess.run([sys.executable, "-m", "exo_mj", *args], cwd=cwd, env=ENV, capture_output=True, text=True,
                           timeout=600)
+
+
+def exo_here(*args):
+    """The same entry point (``exo_mj.cli.main``, what ``python -m exo_mj`` calls) in this process: the checks of the
+    error lines need no new interpreter each (3 s of imports apiece). An exception main() lets through propagates
+    and fails the test, as a traceback would in a process; test_a_real_process_gives_the_same_line checks that the
+    process gives the same line and exit code."""
+    import contextlib
+    import io
+
+    from exo_mj import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    cwd = os.getcwd()
+    try:
+        os.chdir(REPO)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = cli.main(list(args))
+            except SystemExit as exc:  # argparse's usage errors
+                code = exc.code
+    finally:
+        os.chdir(cwd)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def _one_line_error(res, *fragments):
@@ -52,35 +77,45 @@ def _write(tmp_path, text, name="bad.toml"):
 ])
 def test_scenario_errors_are_one_line(tmp_path, text, fragments):
     p = _write(tmp_path, text)
-    res = exo(*RUN, str(p), "--out", str(tmp_path / "out"), "--no-video")
+    res = exo_here(*RUN, str(p), "--out", str(tmp_path / "out"), "--no-video")
     _one_line_error(res, str(p), *fragments)
     assert not (tmp_path / "out").exists()
 
 
 def test_missing_file_and_bad_override(tmp_path):
-    _one_line_error(exo(*RUN, str(tmp_path / "nope.toml")), "nope.toml", "not found")
-    _one_line_error(exo(*RUN, "scenarios/paper_standup.toml", "--set", "sim.fidelity=medium", "--out",
+    _one_line_error(exo_here(*RUN, str(tmp_path / "nope.toml")), "nope.toml", "not found")
+    _one_line_error(exo_here(*RUN, "scenarios/paper_standup.toml", "--set", "sim.fidelity=medium", "--out",
                         str(tmp_path / "o")), "sim.fidelity", "not allowed")
-    _one_line_error(exo("params", str(tmp_path / "nope.toml")), "not found")
-    _one_line_error(exo("valve-step", "--supply-pressure", "900"), "--supply-pressure", "[20, 315] bar")
-    _one_line_error(exo("run"), "command line")
+    _one_line_error(exo_here("params", str(tmp_path / "nope.toml")), "not found")
+    _one_line_error(exo_here("valve-step", "--supply-pressure", "900"), "--supply-pressure", "[20, 315] bar")
+    _one_line_error(exo_here("run"), "command line")
 
 
 def test_parameter_file_errors(tmp_path):
     p = _write(tmp_path, "[cylinder.knee]\nbore = 0.02\nrod_diameter = 0.021\n", "h.toml")
-    _one_line_error(exo("params", str(p)), "cylinder.knee.rod_diameter", "smaller than the bore")
+    _one_line_error(exo_here("params", str(p)), "cylinder.knee.rod_diameter", "smaller than the bore")
     p = _write(tmp_path, "[valve]\ncontrol_chamber_volume = -1e-7\n", "h2.toml")
-    _one_line_error(exo("params", str(p)), "valve.control_chamber_volume", "out of range")
+    _one_line_error(exo_here("params", str(p)), "valve.control_chamber_volume", "out of range")
+
+
+def test_a_real_process_gives_the_same_line(tmp_path):
+    """The process around main(): exit code 2 and the one line, no traceback, for a bad key and a missing file."""
+    p = _write(tmp_path, 'mode = "standup"\nduration = -1.0\n')
+    for args in ((*RUN, str(p), "--out", str(tmp_path / "out")), (*RUN, str(tmp_path / "nope.toml"))):
+        res, here = exo(*args), exo_here(*args)
+        _one_line_error(res, "error: ")
+        assert (res.returncode, res.stderr) == (here.returncode, here.stderr)
+    assert not (tmp_path / "out").exists()
 
 
 def test_existing_output_is_not_overwritten_without_force(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "keep.txt").write_text("precious")
-    res = exo(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
+    res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
     _one_line_error(res, "--out", "--force")
     assert (out / "keep.txt").read_text() == "precious"
-    res = exo(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05", "--force")
+    res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05", "--force")
     assert res.returncode == 0, res.stderr
     assert not (out / "keep.txt").exists()
     assert json.loads((out / "summary.json").read_text())["status"] == "ok"
@@ -92,7 +127,7 @@ def test_divergence_keeps_partial_results(tmp_path):
     the state and time that went wrong and keeps what it computed."""
     out = tmp_path / "div"
     # RK4: the Rosenbrock-W start-up check already refuses this gain (exit 2), RK4's check sees only its own limit
-    res = exo(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0",
+    res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0",
               "--set", 'sim.integrator="rk4"', "--set", "sim.hydraulic_substep=2e-5")
     assert res.returncode == 1, res.stderr
     assert "diverged" in res.stderr and "Traceback" not in res.stderr
@@ -126,7 +161,7 @@ def test_same_input_same_output_bit_for_bit_also_in_parallel(tmp_path):
 def test_remote_setpoint_changes_during_a_run(tmp_path):
     """Paper Fig. 4b: the regulator setting follows a schedule; the supply follows within the droop."""
     out = tmp_path / "sched"
-    res = exo(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=1.0",
+    res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=1.0",
               "--set", 'hydraulics.pressure_control="schedule"',
               "--set", "hydraulics.setpoint_times=[0.0, 0.3, 0.4]", "--set",
               "hydraulics.setpoint_values=[210e5, 210e5, 150e5]")
@@ -165,7 +200,7 @@ def test_ctrl_c_leaves_an_incomplete_directory(tmp_path):
 def test_model_mujoco_cannot_compile_is_one_line(tmp_path):
     bad = _write(tmp_path, '<mujoco><worldbody><body><geom type="sphere" size="-1"/></body></worldbody></mujoco>\n',
                  "bad.xml")
-    res = exo(*RUN, "scenarios/standup.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{bad}"')
+    res = exo_here(*RUN, "scenarios/standup.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{bad}"')
     _one_line_error(res, str(bad), "<mjcf>", "MuJoCo cannot load the model")
     assert not (tmp_path / "o").exists()
 
@@ -173,7 +208,7 @@ def test_model_mujoco_cannot_compile_is_one_line(tmp_path):
 def test_model_that_is_not_an_exoskeleton_is_one_line(tmp_path):
     plain = _write(tmp_path, '<mujoco><worldbody><body><joint/><geom size="0.1"/></body></worldbody></mujoco>\n',
                    "plain.xml")
-    res = exo(*RUN, "scenarios/walk.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{plain}"')
+    res = exo_here(*RUN, "scenarios/walk.toml", "--out", str(tmp_path / "o"), "--set", f'body.model="{plain}"')
     _one_line_error(res, str(plain), "not an exo_mj model")
 
 
@@ -182,9 +217,9 @@ def test_file_that_is_not_utf8_text_is_one_line(tmp_path, what):
     bad = tmp_path / "latin1.toml"
     bad.write_bytes('name = "Kr\xe4fte"\n'.encode("latin-1"))
     if what == "scenario":
-        res = exo(*RUN, str(bad), "--out", str(tmp_path / "o"))
+        res = exo_here(*RUN, str(bad), "--out", str(tmp_path / "o"))
     else:
-        res = exo("params", str(bad))
+        res = exo_here("params", str(bad))
     _one_line_error(res, str(bad), "not UTF-8 text")
 
 
@@ -193,7 +228,7 @@ def test_out_location_that_cannot_be_created_is_one_line(tmp_path, where):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory\n")
     out = blocker / "run" if where == "under_a_file" else Path("/proc/exo_mj_cannot_be_here/run")
-    res = exo(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
+    res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "duration=0.05")
     _one_line_error(res, "--out", "cannot create the directory")
     assert blocker.read_text() == "not a directory\n"  # nothing already written is touched
 
@@ -201,5 +236,5 @@ def test_out_location_that_cannot_be_created_is_one_line(tmp_path, where):
 def test_bench_out_that_cannot_be_created_is_one_line(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    res = exo("pump-step", "--out", str(blocker / "bench"))
+    res = exo_here("pump-step", "--out", str(blocker / "bench"))
     _one_line_error(res, "cannot create the directory")
