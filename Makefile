@@ -23,8 +23,10 @@ demo: $(STAMP)
 	cp runs/demo-standup/video.mp4 renders/standup.mp4 && \
 	echo "video: renders/standup.mp4 (make demo: run, plots and video in $$(( $$(date +%s) - t0 )) s)"
 
+# the test files in parallel, one per core (pytest-xdist; a file's tests stay together so that its module fixtures
+# run once); serially: .venv/bin/python -m pytest -q
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_hydraulics.py
