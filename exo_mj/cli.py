@@ -110,7 +110,8 @@ def _cmd_render(args):
     from exo_mj import render
 
     out = render.render_run(args.run_dir, args.out, camera=args.camera, width=args.width, height=args.height,
-                            fps=args.fps, shadows=args.shadows, progress=_progress_printer("render"))
+                            fps=args.fps, shadows=args.shadows, progress=_progress_printer("render"),
+                            workers=args.workers)
     print(f"wrote {out}")
     return 0
 
@@ -232,6 +233,8 @@ def build_parser():
     s.add_argument("--height", type=int, default=720)
     s.add_argument("--fps", type=int, default=30)
     s.add_argument("--shadows", action="store_true", help="shadows and floor reflection (about 4x slower)")
+    s.add_argument("--workers", type=int, default=None,
+                   help="processes that render frames (default: one per core, at most one per 30 frames)")
     s.set_defaults(func=_cmd_render)
 
     s = sub.add_parser("plot", help="write the plots of a saved run")

@@ -42,7 +42,7 @@ MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full
 
 
 def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,
-               shadows=False):
+               shadows=False, workers=None):
     """Render a saved run to an MP4 video.
 
     Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
@@ -60,6 +60,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         shadows: draw shadows and the floor reflection. Off by default: with software OpenGL (no GPU) they make a
             frame about 4x slower (measured 3.2 s against 0.7 s per 1280x540 view on this 2-core VM under load,
             benchmarks/README.md), for no information about the motion.
+        workers: processes that render frames (each its own OpenGL context; this process encodes them in order).
+            None: one per available core, at most one per ``FRAMES_PER_WORKER`` frames (a worker's start, ~2 s of
+            imports and set-up, pays only over that many frames); 1: render here, no process started.
 
     Returns:
         Path of the written video. It appears only when complete (temp file + os.replace).
@@ -73,7 +76,6 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         raise InputError(run.path, "qpos", "run has no body states (prescribed-load run); nothing to render")
     width, height, fps = _check_video_args(width, height, fps)
     out = Path(out_path) if out_path is not None else run.path / "video.mp4"
-
     model = _load_model(run)
     if run.qpos.shape[1] != model.nq:
         raise InputError(
@@ -83,7 +85,6 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     if camera not in cam_names:
         available = ", ".join(n for n in cam_names if n) or "(none)"
         raise InputError(run.path, "--camera", f"no camera named {camera}; available: {available}")
-
     t0 = run.time[0]
     n_frames = int(round(fps * (run.time[-1] - t0)))
     if n_frames < 1:
@@ -91,63 +92,141 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
             run.path / "timeseries.npz", "time", f"run lasts {run.time[-1] - t0:g} s: shorter than one frame at {fps:g} fps"
         )
     frame_times = t0 + np.arange(n_frames) / fps
-
-    strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
-    view_h = height - strip_h
-    # The offscreen framebuffer must be at least as large as the image.
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-    model.vis.global_.offheight = max(model.vis.global_.offheight, view_h)
-    tendons = _cylinder_tendons(model, run)
-    for tid, _ in tendons:
-        model.tendon_width[tid] = max(model.tendon_width[tid], MIN_TENDON_WIDTH)
-    force_scale = max((np.abs(f).max() for _, f in tendons), default=0.0) or 1.0
-
-    # the exoskeleton's cylinders are drawn as barrel + rod (coloured by force) when the model has their sites
-    try:
-        [model.site(f"{c}_{end}") for c in C.CYLINDERS for end in ("base", "rod")]
-        cyl_forces = [run.channel(f"{c}.force") for c in C.CYLINDERS]
-    except (KeyError, InputError):
-        cyl_forces = None
-    opt = mujoco.MjvOption()
-    opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
-    data = mujoco.MjData(model)
-    chart = _StripChart(run, width, strip_h) if strip else None
-    zmp = _zmp_track(run)
-    frame = np.empty((height, width, 3), np.uint8)
+    look = dict(camera=camera, width=width, height=height, strip=strip, shadows=shadows, zmp=_zmp_track(run))
+    n_workers = worker_count(workers, n_frames)
 
     atomic.make_dir(out.parent)
     with atomic.replacing(out) as tmp:  # same directory, same suffix (ffmpeg picks the container by it)
-        with mujoco.Renderer(model, height=view_h, width=width) as renderer:
-            writer = imageio.get_writer(
-                tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1, pixelformat="yuv420p",
-                ffmpeg_log_level="error",
-            )
-            # imageio's Writer.__exit__ closes only on success: on an exception ffmpeg would go on (and write the
-            # temporary file) until garbage collection, after replacing() removed it; so close it here always
-            try:
-                for k, t in enumerate(frame_times):
-                    data.qpos[:] = _interp_qpos(model, run.time, run.qpos, t)
-                    for tid, force in tendons:
-                        model.tendon_rgba[tid] = _force_rgba(np.interp(t, run.time, force) / force_scale)
-                    # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
-                    mujoco.mj_forward(model, data)
-                    renderer.update_scene(data, camera=camera, scene_option=opt)
-                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
-                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = shadows
-                    if cyl_forces is not None:
-                        rgbas = [_force_rgba(np.interp(t, run.time, f) / force_scale) for f in cyl_forces]
-                        body.add_cylinder_geoms(model, data, renderer.scene, barrel_rgbas=rgbas)
-                    if zmp is not None:
-                        _add_zmp_marker(renderer.scene, run.time, zmp, t)
-                    frame[:view_h] = renderer.render()
-                    if chart is not None:
-                        frame[view_h:] = chart.draw(t)
+        writer = imageio.get_writer(
+            tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1, pixelformat="yuv420p",
+            ffmpeg_log_level="error",
+        )
+        # imageio's Writer.__exit__ closes only on success: on an exception ffmpeg would go on (and write the
+        # temporary file) until garbage collection, after replacing() removed it; so close it here always
+        try:
+            with _FrameSource(run.path, model, run, look, n_workers) as frames:
+                for k, frame in enumerate(frames(frame_times)):
                     writer.append_data(frame)
                     if progress is not None:
                         progress(k + 1, n_frames)
-            finally:
-                writer.close()
+        finally:
+            writer.close()
     return out
+
+
+#: frames a render worker must draw to pay for its start (~2 s of imports and set-up against ~0.2-0.7 s a frame)
+FRAMES_PER_WORKER = 30
+
+
+def worker_count(workers, n_frames):
+    """The number of render processes for ``n_frames`` frames (see :func:`render_run`)."""
+    if workers is not None:
+        if int(workers) < 1:
+            raise InputError("command line", "--workers", f"{workers}: must be at least 1")
+        return int(workers)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, n_frames // FRAMES_PER_WORKER))
+
+
+class _FrameSource:
+    """Renders frames in this process (one worker) or in a pool of processes, yielding them in order."""
+
+    def __init__(self, run_dir, model, run, look, n_workers):
+        self.pool = None
+        if n_workers == 1:
+            self.painter = _Painter(model, run, **look)
+        else:
+            import multiprocessing
+
+            # spawn, not fork: a forked child would share this process's OpenGL and MuJoCo state
+            ctx = multiprocessing.get_context("spawn")
+            self.pool = ctx.Pool(n_workers, initializer=_worker_start, initargs=(str(run_dir), look))
+
+    def __call__(self, times):
+        if self.pool is None:
+            return (self.painter.draw(t) for t in times)
+        return self.pool.imap(_worker_draw, times, chunksize=2)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.pool is not None:
+            self.pool.terminate()  # also on Ctrl-C or an error: the workers stop at once
+            self.pool.join()
+        else:
+            self.painter.close()
+
+
+_WORKER = {}
+
+
+def _worker_start(run_dir, look):
+    """Pool initializer: this worker's painter (its own model, OpenGL context and strip chart)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the parent, which stops the pool
+    run = load_run(run_dir)
+    _WORKER["painter"] = _Painter(_load_model(run), run, **look)
+
+
+def _worker_draw(t):
+    return _WORKER["painter"].draw(t).copy()
+
+
+class _Painter:
+    """Draws the frame of one time (s): the 3-D view (tendons and cylinders coloured by force, the ZMP on the floor)
+    above the strip chart. RGB uint8, shape (height, width, 3)."""
+
+    def __init__(self, model, run, camera, width, height, strip, shadows, zmp):
+        self.model, self.run, self.camera, self.shadows, self.zmp = model, run, camera, shadows, zmp
+        strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
+        self.view_h = height - strip_h
+        # The offscreen framebuffer must be at least as large as the image.
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.view_h)
+        self.tendons = _cylinder_tendons(model, run)
+        for tid, _ in self.tendons:
+            model.tendon_width[tid] = max(model.tendon_width[tid], MIN_TENDON_WIDTH)
+        self.force_scale = max((np.abs(f).max() for _, f in self.tendons), default=0.0) or 1.0
+        # the exoskeleton's cylinders are drawn as barrel + rod (coloured by force) when the model has their sites
+        try:
+            [model.site(f"{c}_{end}") for c in C.CYLINDERS for end in ("base", "rod")]
+            self.cyl_forces = [run.channel(f"{c}.force") for c in C.CYLINDERS]
+        except (KeyError, InputError):
+            self.cyl_forces = None
+        self.opt = mujoco.MjvOption()
+        self.opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
+        self.data = mujoco.MjData(model)
+        self.chart = _StripChart(run, width, strip_h) if strip else None
+        self.frame = np.empty((height, width, 3), np.uint8)
+        self.renderer = mujoco.Renderer(model, height=self.view_h, width=width)
+        # the first image of a new OpenGL context can differ from later ones by a level of a colour: draw one to
+        # throw away, so that every frame is the same whichever process draws it
+        self.draw(run.time[0])
+
+    def draw(self, t):
+        model, data, run, renderer = self.model, self.data, self.run, self.renderer
+        data.qpos[:] = _interp_qpos(model, run.time, run.qpos, t)
+        for tid, force in self.tendons:
+            model.tendon_rgba[tid] = _force_rgba(np.interp(t, run.time, force) / self.force_scale)
+        # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data, camera=self.camera, scene_option=self.opt)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.shadows
+        if self.cyl_forces is not None:
+            rgbas = [_force_rgba(np.interp(t, run.time, f) / self.force_scale) for f in self.cyl_forces]
+            body.add_cylinder_geoms(model, data, renderer.scene, barrel_rgbas=rgbas)
+        if self.zmp is not None:
+            _add_zmp_marker(renderer.scene, run.time, self.zmp, t)
+        self.frame[:self.view_h] = renderer.render()
+        if self.chart is not None:
+            self.frame[self.view_h:] = self.chart.draw(t)
+        return self.frame
+
+    def close(self):
+        self.renderer.close()
 
 
 ZMP_RGBA = np.array([1.0, 0.85, 0.0, 1.0], np.float32)  # the ZMP disc on the floor

@@ -54,11 +54,13 @@ def _publish(tmp, out):
         os.replace(tmp, out)
 
 
-def run_scenario(sc, out, force=False, video=None, progress=True, plots=True):
+def run_scenario(sc, out, force=False, video=None, progress=True, plots=True, render_workers=None):
     """Run a resolved :class:`~exo_mj.scenario.Scenario` into the directory ``out``.
 
     video: render the video (None: the scenario's ``video.enabled``). progress: show progress bars. plots: write
     the PNG plots (a study's runs skip them, ~15 s per run; ``exo-mj plot RUN_DIR`` writes them later).
+    render_workers: processes that render the video's frames (:func:`exo_mj.render.render_run`; None: one per core;
+    a study's worker renders in its own process).
     Returns (summary, out path, exit code): 0 ok, 1 diverged, 130 interrupted.
     """
     out = Path(out)
@@ -97,7 +99,7 @@ def run_scenario(sc, out, force=False, video=None, progress=True, plots=True):
 
             v = sc.video
             render.render_run(tmp, tmp / "video.mp4", camera=v.camera, width=v.width, height=v.height, fps=v.fps,
-                              shadows=v.shadows,
+                              shadows=v.shadows, workers=render_workers,
                               progress=_render_progress() if progress else None)
     else:
         atomic.write_text(tmp / "INCOMPLETE", f"{status}: {summary.get('error', '')}\n")

@@ -12,6 +12,7 @@ import pytest  # noqa: E402
 
 from exo_mj.errors import InputError  # noqa: E402
 from exo_mj.plots import make_plots  # noqa: E402
+from exo_mj import render  # noqa: E402
 from exo_mj.render import render_run  # noqa: E402
 from exo_mj.runio import load_run, save_timeseries  # noqa: E402
 
@@ -198,6 +199,28 @@ def test_render_failure_leaves_nothing(body_run, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         render_run(body_run, tmp_path / "v.mp4", width=32, height=32, fps=5, progress=stop)
     assert not list(tmp_path.iterdir())
+
+
+def test_frames_rendered_by_worker_processes_give_the_same_video(body_run, tmp_path):
+    """Two worker processes (each its own OpenGL context and a share of the frames), encoded here in order, give
+    the very file that rendering every frame in this process gives."""
+    one = render_run(body_run, tmp_path / "one.mp4", width=W, height=H, fps=FPS, workers=1)
+    two = render_run(body_run, tmp_path / "two.mp4", width=W, height=H, fps=FPS, workers=2)
+    assert one.read_bytes() == two.read_bytes()
+    assert render.worker_count(None, 10) == 1 and render.worker_count(3, 10) == 3  # too few frames to start one
+
+
+def test_interrupted_render_with_workers_stops_them_and_leaves_nothing(body_run, tmp_path):
+    import multiprocessing
+
+    def stop(k, n):
+        if k == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        render_run(body_run, tmp_path / "v.mp4", width=W, height=H, fps=FPS, progress=stop, workers=2)
+    assert not list(tmp_path.iterdir())
+    assert not multiprocessing.active_children()
 
 
 def test_render_prescribed_load_run(tmp_path, scene):

@@ -100,8 +100,9 @@ def run_job(job):
     try:
         sc = scn.validate(tomllib.loads(job.scenario_toml), job.source)
         with solve_cache.directory(job.solve_cache), solve_cache.warm():
+            # the study's workers already use every core: a point's video is rendered in its worker alone
             summary, _, code = runner.run_scenario(sc, bundle, force=True, video=job.video, progress=False,
-                                                   plots=job.plots)
+                                                   plots=job.plots, render_workers=1)
         rec.update(status=summary["status"], reason=summary.get("error"), has_bundle=True,
                    setup_wall_time_s=summary.get("setup_wall_time_s"))
         if rec["status"] == "ok":
