@@ -20,7 +20,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from exo_mj import render  # noqa: E402
 
-CASES = {"one_process": dict(workers=1, shadows=False), "workers": dict(workers=None, shadows=False),
+CORES = len(os.sched_getaffinity(0))
+#: the default video of a run (>= 30 frames per core) renders with one worker per core: the "workers" case
+CASES = {"one_process": dict(workers=1, shadows=False), "workers": dict(workers=CORES, shadows=False),
          "shadows_one_process": dict(workers=1, shadows=True)}
 
 
@@ -56,8 +58,8 @@ def main():
     for _ in range(a.repeats):  # alternating: each round measures every case once
         for k, c in cases.items():
             fps[k].append(frames_per_second(a.run_dir, a.frames, **c))
-    out = {"frames": a.frames, "width": 1280, "height": 720, "cores": len(os.sched_getaffinity(0)),
-           "render_workers": render.worker_count(None, a.frames),
+    out = {"frames": a.frames, "width": 1280, "height": 720, "cores": CORES, "render_workers": CORES,
+           "load_average_before": os.getloadavg()[0],
            **{f"frames_per_second_{k}": v for k, v in fps.items()},
            "speedup_workers_over_one_process": statistics.median(
                w / o for w, o in zip(fps["workers"], fps["one_process"]))}

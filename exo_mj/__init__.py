@@ -6,7 +6,22 @@ import os
 import re
 from pathlib import Path
 
-import numba
+# One BLAS thread: the package's dense linear algebra is small (the 116 x 116 Jacobian's eigenvalues and the
+# integrator's amplification matrix in the start-up stability check, the equilibrium solves), where OpenBLAS's
+# threads cost more than they give (eigvals of 116 x 116 3-8x slower with 2 threads than with 1 on the 2-core
+# development VM under load: 6.6 s of a 9.8 s start-up; benchmarks/README.md), and a threaded BLAS's summation order
+# depends on its thread count, so one thread also gives a plain run the round-off of a sweep's or a Dask cluster's
+# workers (which run with OMP_NUM_THREADS=1). The variables reach BLAS libraries loaded later (scipy's own) and child
+# processes; threadpoolctl sets the ones already loaded. A user's own setting of the variables is kept.
+_USER_THREADS = any(v in os.environ for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"))
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numba  # noqa: E402
+import threadpoolctl  # noqa: E402
+
+if not _USER_THREADS:
+    threadpoolctl.threadpool_limits(1, user_api="blas")
 
 
 _COMPILED = re.compile(rb"^\s*@(numba\.)?(njit|jit|vectorize|guvectorize|cfunc)\b", re.M)
