@@ -65,15 +65,83 @@ def _foot_bodies(model):
     return [model.geom_bodyid[model.geom(g).id] for g in body.FOOT_GEOMS]
 
 
-def ground_reactions(model, t, qpos, forces, balance=None):
+def ground_reactions(model, t, qpos, forces, balance=None, compiled=True):
     """Recompute the floor contacts of a recorded motion.
 
     Args:
         model: the run's MjModel (:func:`run_model`). t: (n,) sample times (s). qpos: (n, nq).
         forces: (n, 10) cylinder forces (N, drive order = actuator order). balance: (n, 3) world spring wrench on
-            the pelvis (N, N, N m: x, z, pitch) or None.
+            the pelvis (N, N, N m: x, z, pitch) or None. compiled: replay the samples in the compiled loop of
+            :mod:`exo_mj.contact_kernels` (falls back to the Python loop, its reference twin, where MuJoCo's C
+            path is unavailable); False: the Python loop.
     Returns :class:`GroundReactions`.
     """
+    if compiled:
+        try:
+            return _ground_reactions_compiled(model, t, qpos, forces, balance)
+        except RuntimeError:
+            pass  # an unsupported MuJoCo build or layout: the same numbers from the Python loop
+    return _ground_reactions_python(model, t, qpos, forces, balance)
+
+
+def _ground_reactions_compiled(model, t, qpos, forces, balance):
+    """:func:`ground_reactions` from the contacts of :func:`exo_mj.contact_kernels.replay`, reduced over all
+    samples at once (the same sums as the Python twin, in the same order of the contacts)."""
+    from exo_mj import contact_kernels
+
+    n = len(t)
+    qvel = np.gradient(qpos, t, axis=0) if n > 1 else np.zeros_like(qpos)
+    root_dofs = [model.jnt_dofadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    applied = np.zeros((n, 0)) if balance is None else np.asarray(balance, float)
+    n_con, geom, efc, x, force, anchor = contact_kernels.replay(
+        model, qpos, qvel, forces, applied, root_dofs if balance is not None else [], model.joint("root_pitch").id)
+    body_of = np.asarray(model.geom_bodyid)
+    foot_of = np.full(model.nbody, -1)
+    foot_of[_foot_bodies(model)] = np.arange(2)
+    listed = np.arange(geom.shape[1])[None, :] < n_con[:, None]
+    g1, g2 = np.where(listed, geom[:, :, 0], 0), np.where(listed, geom[:, :, 1], 0)
+    floor1, floor2 = body_of[g1] == 0, body_of[g2] == 0
+    use = listed & (efc >= 0) & (floor1 | floor2)
+    sign = np.where(floor1, 1.0, -1.0)  # the force of geom1 on geom2 (MuJoCo's convention)
+    b = np.where(floor1, body_of[g2], body_of[g1])
+    fx = np.where(use, sign * force[:, :, 0], 0.0)
+    fz = np.where(use, sign * force[:, :, 1], 0.0)
+    fi = np.where(use, foot_of[b], -1)
+    foot = np.zeros((n, 2, 2))
+    for f in range(2):
+        foot[:, f, 0] = _ordered_sum(np.where(fi == f, fx, 0.0))
+        foot[:, f, 1] = _ordered_sum(np.where(fi == f, fz, 0.0))
+    carrying = use & (fz > CONTACT_MIN_N)
+    on_foot = carrying & (fi >= 0)
+    lo = np.where(on_foot, x, np.inf).min(axis=1)
+    hi = np.where(on_foot, x, -np.inf).max(axis=1)
+    hull = np.where((hi >= lo)[:, None], np.stack([lo, hi], axis=1), np.nan)
+    off_feet = use & (fi < 0)
+    other = _ordered_sum(np.where(off_feet, fz, 0.0))
+    others = sorted({model.body(int(bb)).name for bb in np.unique(b[off_feet & carrying])})
+    m_cop = _ordered_sum(np.where(use, x * fz, 0.0))  # sum of x_i Fz_i over the floor contacts (N m), z_i = 0
+    fz_all = _ordered_sum(fz)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cop = np.where(fz_all > CONTACT_MIN_N, m_cop / fz_all, np.nan)
+        if balance is None:
+            m_s = fz_s = 0.0
+        else:  # the spring: a force (Fx, Fz) through the pitch hinge's anchor and a couple about +y
+            fx_s, fz_s, my_s = applied[:, 0], applied[:, 1], applied[:, 2]
+            m_s = anchor[:, 0] * fz_s - anchor[:, 1] * fx_s - my_s
+        zmp = np.where(fz_all + fz_s > CONTACT_MIN_N, (m_cop + m_s) / (fz_all + fz_s), np.nan)
+    return GroundReactions(np.asarray(t), foot, cop, zmp, hull, other, others)
+
+
+def _ordered_sum(a):
+    """(n,) sums over axis 1 of (n, k), left to right as the Python twin adds (numpy's reduction order may not)."""
+    out = np.zeros(a.shape[0])
+    for i in range(a.shape[1]):
+        out += a[:, i]
+    return out
+
+
+def _ground_reactions_python(model, t, qpos, forces, balance):
+    """The per-sample Python loop of :func:`ground_reactions` (the reference twin of the compiled path)."""
     n = len(t)
     qvel = np.gradient(qpos, t, axis=0) if n > 1 else np.zeros_like(qpos)
     d = mujoco.MjData(model)

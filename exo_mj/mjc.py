@@ -33,6 +33,7 @@ FUNCTIONS = {
     "mj_checkVel": types.void(_VOIDP, _VOIDP),
     "mj_checkAcc": types.void(_VOIDP, _VOIDP),
     "mj_step": types.void(_VOIDP, _VOIDP),  # benchmarks/bench_coupled.py: MuJoCo alone, compiled
+    "mj_contactForce": types.void(_VOIDP, _VOIDP, types.int32, _VOIDP),  # exo_mj/contact_kernels.py
 }
 #: the mjData fields the loop reads through :class:`DataLayout` (ints, then pointers into the arena)
 INT_FIELDS = ("nefc", "nisland")
