@@ -111,7 +111,7 @@ def _cmd_render(args):
 
     out = render.render_run(args.run_dir, args.out, camera=args.camera, width=args.width, height=args.height,
                             fps=args.fps, shadows=args.shadows, progress=_progress_printer("render"),
-                            workers=args.workers)
+                            workers=args.workers, samples=args.samples)
     print(f"wrote {out}")
     return 0
 
@@ -235,6 +235,8 @@ def build_parser():
     s.add_argument("--shadows", action="store_true", help="shadows and floor reflection (about 4x slower)")
     s.add_argument("--workers", type=int, default=None,
                    help="processes that render frames (default: one per core, at most one per 30 frames)")
+    s.add_argument("--samples", type=int, default=4,
+                   help="anti-aliasing samples per pixel (default 4; 0 is faster with software OpenGL, jagged)")
     s.set_defaults(func=_cmd_render)
 
     s = sub.add_parser("plot", help="write the plots of a saved run")

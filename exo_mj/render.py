@@ -42,7 +42,7 @@ MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full
 
 
 def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,
-               shadows=False, workers=None):
+               shadows=False, workers=None, samples=4):
     """Render a saved run to an MP4 video.
 
     Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
@@ -60,6 +60,9 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         shadows: draw shadows and the floor reflection. Off by default: with software OpenGL (no GPU) they make a
             frame about 4x slower (measured 3.2 s against 0.7 s per 1280x540 view on this 2-core VM under load,
             benchmarks/README.md), for no information about the motion.
+        samples: multisample anti-aliasing, samples per pixel (``model.vis.quality.offsamples``; MuJoCo's default
+            4). With software OpenGL the multisampled image costs most of a frame's time: 0 draws frames 1.5-2.5x
+            faster, with jagged edges (benchmarks/README.md).
         workers: processes that render frames (each its own OpenGL context; this process encodes them in order).
             None: one per available core, at most one per ``FRAMES_PER_WORKER`` frames (a worker's start, ~2 s of
             imports and set-up, pays only over that many frames); 1: render here, no process started.
@@ -92,7 +95,10 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
             run.path / "timeseries.npz", "time", f"run lasts {run.time[-1] - t0:g} s: shorter than one frame at {fps:g} fps"
         )
     frame_times = t0 + np.arange(n_frames) / fps
-    look = dict(camera=camera, width=width, height=height, strip=strip, shadows=shadows, zmp=_zmp_track(run))
+    if not 0 <= int(samples) <= 16:
+        raise InputError("command line", "--samples", f"{samples}: must be in [0, 16]")
+    look = dict(camera=camera, width=width, height=height, strip=strip, shadows=shadows, samples=int(samples),
+                zmp=_zmp_track(run))
     n_workers = worker_count(workers, n_frames)
 
     atomic.make_dir(out.parent)
@@ -178,8 +184,9 @@ class _Painter:
     """Draws the frame of one time (s): the 3-D view (tendons and cylinders coloured by force, the ZMP on the floor)
     above the strip chart. RGB uint8, shape (height, width, 3)."""
 
-    def __init__(self, model, run, camera, width, height, strip, shadows, zmp):
+    def __init__(self, model, run, camera, width, height, strip, shadows, samples, zmp):
         self.model, self.run, self.camera, self.shadows, self.zmp = model, run, camera, shadows, zmp
+        model.vis.quality.offsamples = samples
         strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
         self.view_h = height - strip_h
         # The offscreen framebuffer must be at least as large as the image.

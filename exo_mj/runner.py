@@ -99,7 +99,7 @@ def run_scenario(sc, out, force=False, video=None, progress=True, plots=True, re
 
             v = sc.video
             render.render_run(tmp, tmp / "video.mp4", camera=v.camera, width=v.width, height=v.height, fps=v.fps,
-                              shadows=v.shadows, workers=render_workers,
+                              shadows=v.shadows, samples=v.samples, workers=render_workers,
                               progress=_render_progress() if progress else None)
     else:
         atomic.write_text(tmp / "INCOMPLETE", f"{status}: {summary.get('error', '')}\n")

@@ -207,6 +207,9 @@ class Video(_Section):
     width: int = key(1280, "px", 16, 3840)
     height: int = key(720, "px", 16, 2160)
     shadows: bool = key(False, doc="shadows and floor reflection (about 4x slower with software OpenGL)")
+    samples: int = key(4, "-", 0, 16, "multisample anti-aliasing, samples per pixel (MuJoCo's default 4; 0: frames "
+                       "1.5-2.5x faster with software OpenGL, with jagged edges; benchmarks/README.md)",
+                       lo_open=False)
 
 
 #: Section name -> its dataclass, in file order.

@@ -210,6 +210,17 @@ def test_frames_rendered_by_worker_processes_give_the_same_video(body_run, tmp_p
     assert render.worker_count(None, 10) == 1 and render.worker_count(3, 10) == 3  # too few frames to start one
 
 
+def test_render_without_antialiasing(body_run, tmp_path):
+    """video.samples = 0: the same scene without multisampling differs only along edges (a few % of the pixels)."""
+    aa = np.stack(imageio.mimread(render_run(body_run, tmp_path / "aa.mp4", width=W, height=H, fps=FPS)))
+    raw = np.stack(imageio.mimread(render_run(body_run, tmp_path / "raw.mp4", width=W, height=H, fps=FPS, samples=0)))
+    view = slice(0, H * 3 // 4)
+    changed = np.abs(aa[:, view].astype(int) - raw[:, view]).max(axis=-1) > 24
+    assert 0.0 < changed.mean() < 0.2
+    with pytest.raises(InputError, match="--samples"):
+        render_run(body_run, tmp_path / "x.mp4", width=W, height=H, samples=-1)
+
+
 def test_interrupted_render_with_workers_stops_them_and_leaves_nothing(body_run, tmp_path):
     import multiprocessing
 
