@@ -1,21 +1,22 @@
 """The components of the hydraulic network as small compiled functions, composed by :func:`exo_mj.hydraulics.model.rhs`.
 
-One function per component of the paper (Borovin, Kostyuk, Seet 2004; equation numbers as there). Each reads its
-parameters (a row ``d`` of the drive matrix D, ``u`` of the inputs U, or the global vectors G and S, see
-:mod:`exo_mj.hydraulics.layout`) into named locals and returns its rates and port quantities; the composing
-function writes them into dy/dt and the outputs. All are ``inline="always"``: numba splices them into the caller
-before type inference, so they compile with the caller's flags (``rhs_core``'s fastmath; a component's own flags
-would be ignored) and cost no call.
+One function per component of the paper (Borovin, Kostyuk, Seet 2004; equation numbers as there). A drive's
+component reads its parameters and inputs from the drive's *lane* of the lane block X (below) into named locals and
+returns its rates and port quantities; the composing function writes them into dy/dt and the outputs. The pump's
+components read the global vectors G and S (see :mod:`exo_mj.hydraulics.layout`). All are ``inline="always"``:
+numba splices them into the caller before type inference, so they compile with the caller's flags (``rhs_lanes``'s
+fastmath and numpy error model; a component's own flags would be ignored) and cost no call.
 
-Why the parameters are read where they are, not all at the top as Hopsan components do: under fastmath
-``reassoc`` LLVM orders the operands of every sum and product by a rank that follows the position of the memory
-reads in the function, and numba's checks for division by zero and the branches of the end stops cut it into many
-blocks. The results are bit-identical to those of the single-function right-hand side these functions were cut
-from only because every read (and every store in the composing function) stays where it was there: a component
-reads each parameter just before the expression of its first use, after any division or branch that preceded
-that use, and takes a value read by an earlier component (h0, A_s, the stroke) as an argument instead of reading
-it again. Moving a read can change results in the last bit; the check is the comparison of outputs before and
-after the change (see the commit that introduced this module).
+The lane block (why: SIMD across the drives). The right-hand side runs the drive equations as one loop over the
+drives that the compiler vectorises, 4 drives per AVX2 instruction (~60 % of the work of an evaluation is square
+roots and divisions). That needs every quantity of a drive at a fixed distance from the same quantity of the next
+drive, and distances the compiler can see: X is one flat float64 array of rows of W lanes, row k of block b
+starting at X[(b NROW + k) W], drive i in lane i mod W of block i // W. Its rows are the drive parameters (row
+D_* = the column of D), the drive inputs (row R_U + U_*), the drive states (R_Y + I_, PHI, ...), the rates
+(R_F + ...) and the intermediate quantities the outputs and the make-up valves need (R_ZREF ...). A component
+gets the flat index j of its lane in row 0 and reads row k at X[j + W k]. :func:`pack_lanes` writes D and U
+into their rows (once per integrator call: they do not change within one); the unused lanes of the last group of
+4 are copies of the block's first drive (computed, never read).
 
 Units: SI (A, V, rad, m, m/s, Pa, m^3/s, N, kg, s); pressures gauge.
 """
@@ -30,10 +31,41 @@ from exo_mj.hydraulics.layout import (
     D_LF, D_LOC, D_MS, D_PREF, D_R, D_STROKE, D_TAUC, D_TAUV, D_U0, D_V0A, D_V0B, D_VC, D_VF, D_XRATED, D_XSTOP,
     G_AUY, G_BETALINE, G_BR, G_BUY, G_CR, G_CUY, G_EPSR, G_FR, G_GMAX, G_KBLEED, G_KR, G_KRELIEF, G_KSTOPR, G_KSTOPY,
     G_LAPR, G_MKCRACK, G_MKFULL, G_MKK, G_P0UY, G_PCAV, G_PLEAK, G_PPO, G_PRELIEF, G_QGEO, G_RSW, G_VLINE, G_VUY,
-    G_XRSTOP, G_YMAX, NDRV, NPUMP,
+    G_XRSTOP, G_YMAX, ND, NDRV, NPUMP, NU,
     O_FROD, S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
 
 INLINE = {"cache": True, "inline": "always"}
+
+# ------------------------------------------------------------------------------------------------ lane block
+W = 16  # lanes per block (drives per block); a multiple of the vector width 4
+R_U = ND  # first row of the drive inputs U
+R_Y = R_U + NU  # first row of the drive states (R_Y + I_, ..., R_Y + V)
+R_F = R_Y + NDRV  # first row of their rates
+# intermediate quantities of one evaluation: reference position (m) and velocity (m/s), external load (N), demand
+# current (A), net rod force (N), supply and pilot flow (m^3/s), pilot loss and compression power (W), pressure and
+# friction force (N), the four edge flows, the leakage (m^3/s), the chamber volumes (m^3)
+(R_ZREF, R_VREF, R_LOAD, R_ID, R_FROD, R_QSUP, R_QPILOT, R_PPILOT, R_PCOMPP, R_FP, R_FFR,
+ R_QPA, R_QAT, R_QPB, R_QBT, R_QLEAK, R_VA, R_VB) = range(R_F + NDRV, R_F + NDRV + 18)
+NROW = R_VB + 1
+
+
+@njit(cache=True, error_model="numpy")
+def pack_lanes(D, U, X):
+    """Write the drive parameters D (n, ND) and inputs U (n, NU) into their rows of the lane block X; the unused
+    lanes of a block's last group of 4 get the block's first drive."""
+    n = D.shape[0]
+    for blk in range((n + W - 1) // W):
+        i0 = blk * W
+        o = blk * (NROW * W)
+        m = min(W, n - i0)
+        nl = (m + 3) // 4 * 4
+        for jj in range(nl):
+            i = i0 + jj if jj < m else i0
+            j = o + jj
+            for k in range(ND):
+                X[j + W * k] = D[i, k]
+            for k in range(NU):
+                X[j + W * (R_U + k)] = U[i, k]
 
 
 # ------------------------------------------------------------------------------------------------ primitives
@@ -65,69 +97,76 @@ def floor_rate(p, dpdt, p_floor):
 
 
 # ------------------------------------------------------------------------------------------------ drive
+# Each drive component takes its parameters as one tuple, read from the lane block by the reader next to it
+# (``*_par(X, j)``). Why the readers: numba counts references to an array passed into an inlined function, and
+# prunes the count only where it stays within one block; a reader without branches or calls keeps it there, so
+# the lane loop of rhs_lanes holds no runtime calls, which would stop its vectorisation.
 @njit(**INLINE)
-def servo_amplifier(t, t0, z, u, d):
-    """Servo amplifier of the position loop (paper Fig. 10): reference minus measured rod position -> current.
+def reference_par(X, j):
+    return (X[j + W * (R_U + U_C0)], X[j + W * (R_U + U_C1)], X[j + W * (R_U + U_A)], X[j + W * (R_U + U_W)],
+            X[j + W * (R_U + U_PH)])
 
-    z_ref = c0 + c1 (t - t0) + a sin(w t + ph) (m), v_ref its rate (m/s);
-    i_d = sat(i_bias + k_on (K_p (z_ref - z) + K_vff v_ref), +-i_sat) (A). Returns (i_d, z_ref, v_ref).
-    """
-    c0 = u[U_C0]
-    c1 = u[U_C1]
-    amp = u[U_A]
-    zref = c0 + c1 * (t - t0)
-    vref = c1
-    if amp != 0.0:  # the sine part only where there is one (trigonometry is a large share of the RHS)
-        w = u[U_W]
-        ph = u[U_PH]
-        zref += amp * math.sin(w * t + ph)
-        vref += amp * w * math.cos(w * t + ph)
-    i_bias = u[U_IBIAS]
-    k_on = u[U_KPON]
-    kp = d[D_KP]
-    kvff = d[D_KVFF]
-    isat = d[D_ISAT]
+
+@njit(**INLINE)
+def reference(t, t0, par):
+    """Position reference of the servo amplifier (paper Fig. 10): z_ref = c0 + c1 (t - t0) + a sin(w t + ph) (m),
+    v_ref = c1 + a w cos(w t + ph) (m/s). Returns (c0 + c1 (t - t0), c1, a, w, w t + ph): the caller adds the sine
+    part where a != 0 (trigonometry is a large share of the RHS: computed once for drives with the same argument).
+    par: reference_par."""
+    c0, c1, amp, w, ph = par
+    return c0 + c1 * (t - t0), c1, amp, w, w * t + ph
+
+
+@njit(**INLINE)
+def amplifier_par(X, j):
+    return (X[j + W * (R_U + U_IBIAS)], X[j + W * (R_U + U_KPON)], X[j + W * D_KP], X[j + W * D_KVFF],
+            X[j + W * D_ISAT])
+
+
+@njit(**INLINE)
+def servo_amplifier(z, zref, vref, par):
+    """Servo amplifier of the position loop (paper Fig. 10): reference minus measured rod position -> current,
+    i_d = sat(i_bias + k_on (K_p (z_ref - z) + K_vff v_ref), +-i_sat) (A). par: amplifier_par."""
+    i_bias, k_on, kp, kvff, isat = par
     i_d = i_bias + k_on * (kp * (zref - z) + kvff * vref)
-    if i_d > isat:
-        i_d = isat
-    elif i_d < -isat:
-        i_d = -isat
-    return i_d, zref, vref
+    return min(max(i_d, -isat), isat)
 
 
 @njit(**INLINE)
-def coil(voltage, i_d, cur, om, d):
-    """Torque-motor coil (2.1)-(2.2): dI/dt (A/s).
+def coil_par(X, j):
+    return X[j + W * D_R], X[j + W * D_CL], X[j + W * D_L], X[j + W * D_TAUC]
+
+
+@njit(**INLINE)
+def coil(voltage, i_d, cur, om, par):
+    """Torque-motor coil (2.1)-(2.2): dI/dt (A/s). par: coil_par.
 
     Voltage drive: L dI/dt = U - R I - C_l I dphi/dt with U = R i_d and C_l = L (l_g/delta)^2 (V s/rad per A);
     current drive: a first-order current loop dI/dt = (i_d - I) / tau_c.
     """
+    r, c_l, ind, tau_c = par
     if voltage:
-        r = d[D_R]
-        c_l = d[D_CL]
-        u_coil = r * i_d
         back_emf = c_l * cur * om  # C_l dphi/dt with C_l = L (l_g/delta)^2 I_y
-        ind = d[D_L]
-        return (u_coil - r * cur - back_emf) / ind
-    tau_c = d[D_TAUC]
+        return (r * i_d - r * cur - back_emf) / ind
     return (i_d - cur) / tau_c
 
 
 @njit(**INLINE)
-def metering_edges(ps, pt, pa, pb, xs, dpl, d):
-    """Main stage: four metering edges P->A, A->T, P->B, B->T, each open by the underlap u0 at null.
+def edges_par(X, j):
+    return X[j + W * D_U0], X[j + W * D_EPSX], X[j + W * D_KV]
+
+
+@njit(**INLINE)
+def metering_edges(ps, pt, pa, pb, xs, dpl, par):
+    """Main stage: four metering edges P->A, A->T, P->B, B->T, each open by the underlap u0 at null. par: edges_par.
 
     Openings o = spos(u0 +- x_s) (m, smoothed over eps_x); flows Q = K_v o dp / r^(1/2) with
     r = sqrt(dp^2 + dp_lam^2) (Pa), which also gives the flow-force magnitude. Returns
     (o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt) (m, Pa, m^3/s); o_bt = o_pa, o_at = o_pb.
     """
-    u0 = d[D_U0]
-    ex = d[D_EPSX]
-    kv = d[D_KV]
+    u0, ex, kv = par
     o_pa = spos(u0 + xs, ex)
-    o_bt = o_pa
     o_pb = spos(u0 - xs, ex)
-    o_at = o_pb
     dp_pa = ps - pa
     dp_at = pa - pt
     dp_pb = ps - pb
@@ -137,87 +176,78 @@ def metering_edges(ps, pt, pa, pb, xs, dpl, d):
     r_pb = math.sqrt(dp_pb * dp_pb + dpl * dpl)
     r_bt = math.sqrt(dp_bt * dp_bt + dpl * dpl)
     q_pa = kv * o_pa * dp_pa / math.sqrt(r_pa)
-    q_at = kv * o_at * dp_at / math.sqrt(r_at)
+    q_at = kv * o_pb * dp_at / math.sqrt(r_at)
     q_pb = kv * o_pb * dp_pb / math.sqrt(r_pb)
-    q_bt = kv * o_bt * dp_bt / math.sqrt(r_bt)
+    q_bt = kv * o_pa * dp_bt / math.sqrt(r_bt)
     return o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt
 
 
 @njit(**INLINE)
-def reduced_valve(ps, pt, cur, xs, dpl, d):
-    """Reduced fidelity: first-order spool fitted to the full valve's step, quasi-static pilot.
+def reduced_par(X, j):
+    return (X[j + W * D_TAUV], X[j + W * D_PREF], X[j + W * D_XRATED], X[j + W * D_IN], X[j + W * D_XSTOP],
+            X[j + W * D_KAP])
+
+
+@njit(**INLINE)
+def reduced_valve(ps, pt, cur, xs, dpl, par):
+    """Reduced fidelity: first-order spool fitted to the full valve's step, quasi-static pilot. par: reduced_par.
 
     dx_s/dt = (x_t - x_s) / tau with x_t = sat(x_rated I / i_N, +-x_stop) (m) and tau = tau_v sqrt(p_ref / p_s)
     (s); armature, pilot pressures and spool velocity are frozen (rates 0). The pilot draws its null flow
     sqrt(2) K_ap ssqrt(p_s - p_t) (m^3/s), all of it lost. Returns (dx_s/dt (m/s), q_pilot, p_pilot (W)).
     """
-    tau_v = d[D_TAUV]
-    p_ref = d[D_PREF]
-    tau = tau_v * math.sqrt(p_ref / max(ps, 1.0e5))
-    x_rated = d[D_XRATED]
-    i_n = d[D_IN]
-    x_t = x_rated * cur / i_n
-    x_stop = d[D_XSTOP]
-    if x_t > x_stop:
-        x_t = x_stop
-    elif x_t < -x_stop:
-        x_t = -x_stop
+    tau_v, p_ref, x_rated, i_n, x_stop, kap = par
+    # abs(p_ref) = p_ref (> 0): shows the compiler a root of a non-negative number, which it then vectorises
+    tau = tau_v * math.sqrt(abs(p_ref) / max(ps, 1.0e5))
+    x_t = min(max(x_rated * cur / i_n, -x_stop), x_stop)
     dxs = (x_t - xs) / tau
-    kap = d[D_KAP]
     q_pilot = 1.4142135623730951 * kap * ssqrt(ps - pt, dpl)
     p_pilot = (ps - pt) * q_pilot
     return dxs, q_pilot, p_pilot
 
 
 @njit(**INLINE)
-def armature(cur, phi, om, xs, py1, py2, d):
-    """Armature and flapper (2.3): J phi'' + k phi' + c phi + l P_gd + l_oc P_oc + M_stop = K_t I.
+def armature_par(X, j):
+    return (X[j + W * D_LF], X[j + W * D_LOC], X[j + W * D_KW], X[j + W * D_ANHD], X[j + W * D_H0],
+            X[j + W * D_KFSTOP], X[j + W * D_KT], X[j + W * D_CARM], X[j + W * D_BA], X[j + W * D_JA])
+
+
+@njit(**INLINE)
+def armature(cur, phi, om, xs, py1, py2, par):
+    """Armature and flapper (2.3): J phi'' + k phi' + c phi + l P_gd + l_oc P_oc + M_stop = K_t I. par: armature_par.
 
     Flapper displacement at the nozzles h = l phi (m); feedback-rod force P_oc = k_w (l_oc phi + x_s) (N); nozzle
-    jet force P_gd = A_n (p_y1 - p_y2) (N); flapper stops at |h| = h0. Returns (phi'' (rad/s^2), h, h0, P_oc): the
-    nozzle gaps of the pilot stage are h0 -+ h.
+    jet force P_gd = A_n (p_y1 - p_y2) (N); flapper stops at |h| = h0 (stop torque k_f (|h| - h0) / l). Returns
+    (phi'' (rad/s^2), h, h0, P_oc): the nozzle gaps of the pilot stage are h0 -+ h.
     """
-    l_f = d[D_LF]
+    l_f, l_oc, k_w, a_nhd, h0, k_fstop, k_t, c_arm, b_a, j_a = par
     h = l_f * phi
-    l_oc = d[D_LOC]
-    z_ct = l_oc * phi + xs
-    k_w = d[D_KW]
-    p_oc = k_w * z_ct  # feedback-rod force (N)
-    a_nhd = d[D_ANHD]
+    p_oc = k_w * (l_oc * phi + xs)  # feedback-rod force (N)
     p_gd = a_nhd * (py1 - py2)  # nozzle jet force (N)
-    m_stop = 0.0
-    h0 = d[D_H0]
-    if h > h0:
-        m_stop = d[D_KFSTOP] * (h - h0) / l_f
-    elif h < -h0:
-        m_stop = d[D_KFSTOP] * (h + h0) / l_f
-    k_t = d[D_KT]
-    c_arm = d[D_CARM]
-    b_a = d[D_BA]
+    m_stop = k_fstop * (h - min(max(h, -h0), h0)) / l_f
     torque = (k_t * cur - c_arm * phi - b_a * om - l_f * p_gd - l_oc * p_oc - m_stop)
-    j_a = d[D_JA]
     return torque / j_a, h, h0, p_oc
 
 
 @njit(**INLINE)
-def pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl, d):
+def pilot_par(X, j):
+    return X[j + W * D_KAP], X[j + W * D_EPSH], X[j + W * D_KC], X[j + W * D_AS], X[j + W * D_VC]
+
+
+@njit(**INLINE)
+def pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl, par):
     """Pilot stage (2.4): flows through the fixed throttles and the nozzle curtains f1 = h0 - h, f2 = h0 + h into
     the spool-end chambers V_1,2 = V_c +- A_s x_s, with their compressibility (cavitation floor at p_cav).
+    par: pilot_par.
 
     dp_y1,2/dt = beta / V_1,2 (Q_01,02 - Q_n1,n2 -+ A_s v_s) (Pa/s). Returns
     (dp_y1/dt, dp_y2/dt, A_s (m^2), q01, q02, qn1, qn2 (m^3/s), V_1, V_2 (m^3)).
     """
-    kap = d[D_KAP]
+    kap, eps_h, kc, a_s, vc = par
     q01 = kap * ssqrt(ps - py1, dpl)
     q02 = kap * ssqrt(ps - py2, dpl)
-    eps_h = d[D_EPSH]
-    f1 = spos(h0 - h, eps_h)
-    f2 = spos(h0 + h, eps_h)
-    kc = d[D_KC]
-    qn1 = kc * f1 * ssqrt(py1 - pt, dpl)
-    qn2 = kc * f2 * ssqrt(py2 - pt, dpl)
-    a_s = d[D_AS]
-    vc = d[D_VC]
+    qn1 = kc * spos(h0 - h, eps_h) * ssqrt(py1 - pt, dpl)
+    qn2 = kc * spos(h0 + h, eps_h) * ssqrt(py2 - pt, dpl)
     v1 = vc + a_s * xs
     v2 = vc - a_s * xs
     dp1 = floor_rate(py1, beta / v1 * (q01 - qn1 - a_s * vs), pcav)
@@ -236,33 +266,29 @@ def pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2, bet
 
 
 @njit(**INLINE)
-def spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d):
-    """Spool (2.5): m x'' + k x' + c x + R_gd3 + R_tr3 + F_stop = F_3 (p_y1 - p_y2) - P_oc.
+def spool_par(X, j):
+    return (X[j + W * D_KFF], X[j + W * D_XSTOP], X[j + W * D_KSSTOP], X[j + W * D_FCS], X[j + W * D_BS],
+            X[j + W * D_CS], X[j + W * D_MS])
+
+
+@njit(**INLINE)
+def spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, par):
+    """Spool (2.5): m x'' + k x' + c x + R_gd3 + R_tr3 + F_stop = F_3 (p_y1 - p_y2) - P_oc. par: spool_par.
 
     End area A_s (m^2, from the pilot stage); steady flow force K_ff (o_pa r_pa + o_bt r_bt - o_pb r_pb - o_at r_at)
-    (N), smoothed Coulomb friction, stops at |x_s| = x_stop. Returns x_s'' (m/s^2).
+    (N) with o_bt = o_pa, o_at = o_pb; smoothed Coulomb friction; stops at |x_s| = x_stop (stiffness k_s).
+    Returns x_s'' (m/s^2).
     """
-    o_bt = o_pa
-    o_at = o_pb
-    kff = d[D_KFF]
-    f_flow = kff * (o_pa * r_pa + o_bt * r_bt - o_pb * r_pb - o_at * r_at)
-    f_stop = 0.0
-    x_stop = d[D_XSTOP]
-    if xs > x_stop:
-        f_stop = d[D_KSSTOP] * (xs - x_stop)
-    elif xs < -x_stop:
-        f_stop = d[D_KSSTOP] * (xs + x_stop)
-    f_cs = d[D_FCS]
+    kff, x_stop, k_sstop, f_cs, b_s, c_s, m_s = par
+    f_flow = kff * (o_pa * r_pa + o_pa * r_bt - o_pb * r_pb - o_pb * r_at)
+    f_stop = k_sstop * (xs - min(max(xs, -x_stop), x_stop))
     f_fric = f_cs * smooth_sign(vs, 1.0e-3)
-    b_s = d[D_BS]
-    c_s = d[D_CS]
     f_sp = (a_s * (py1 - py2) - p_oc - b_s * vs - c_s * xs - f_flow - f_fric - f_stop)
-    m_s = d[D_MS]
     return f_sp / m_s
 
 
 @njit(**INLINE)
-def makeup_flow(dp, G):
+def makeup_curve(dp, p_c, p_f, k_f):
     """Catalogue curve of a make-up (anti-cavitation) check valve: flow (m^3/s) at the drop dp = p_in - p_out (Pa).
 
     A spring-loaded poppet: closed up to the cracking drop p_c, its opening area rising linearly to full lift at
@@ -271,91 +297,113 @@ def makeup_flow(dp, G):
     docs/sources.md#make-up-check-valves). Exactly 0 at or below the cracking drop, so a chamber that never falls
     below p_t - p_c runs as without the valves.
     """
-    p_c = G[G_MKCRACK]
     if dp <= p_c:
         return 0.0
-    a = (dp - p_c) / (G[G_MKFULL] - p_c)
+    a = (dp - p_c) / (p_f - p_c)
     if a > 1.0:
         a = 1.0
-    return G[G_MKK] * a * math.sqrt(dp)
+    return k_f * a * math.sqrt(dp)
 
 
 @njit(**INLINE)
-def cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, d):
+def makeup_par(G):
+    """(cracking drop p_c, drop at full lift p_f (Pa), flow gain k_f (m^3/s per sqrt(Pa))) of the make-up valves."""
+    return G[G_MKCRACK], G[G_MKFULL], G[G_MKK]
+
+
+@njit(**INLINE)
+def makeup_flow(dp, G):
+    """:func:`makeup_curve` with the parameters in G."""
+    p_c, p_f, k_f = makeup_par(G)
+    return makeup_curve(dp, p_c, p_f, k_f)
+
+
+@njit(**INLINE)
+def chambers_par(X, j):
+    return (X[j + W * D_STROKE], X[j + W * D_AA], X[j + W * D_AB], X[j + W * D_V0A], X[j + W * D_V0B],
+            X[j + W * D_CLEAK])
+
+
+@njit(**INLINE)
+def cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, par):
     """Cylinder chambers (2.6): dp_a/dt = beta / V_a (Q_PA - Q_AT - Q_leak - A_a v), dp_b/dt likewise with the
     rod-side area A_b, V_a = V_0a + A_a z, V_b = V_0b + A_b (stroke - z) (m^3, z clamped to the stroke),
-    internal leakage Q_leak = C_leak (p_a - p_b) (m^3/s). Returns (dp_a/dt, dp_b/dt (Pa/s), stroke (m), V_a, V_b,
-    Q_leak)."""
-    stroke = d[D_STROKE]
+    internal leakage Q_leak = C_leak (p_a - p_b) (m^3/s). par: chambers_par. Returns (dp_a/dt, dp_b/dt (Pa/s),
+    V_a, V_b, Q_leak)."""
+    stroke, aa, ab, v0a, v0b, c_leak = par
     zc = min(max(z, 0.0), stroke)
-    v0a = d[D_V0A]
-    aa = d[D_AA]
     va = v0a + aa * zc
-    v0b = d[D_V0B]
-    ab = d[D_AB]
     vb = v0b + ab * (stroke - zc)
-    c_leak = d[D_CLEAK]
     q_leak = c_leak * (pa - pb)
     dpa = floor_rate(pa, beta / va * (q_pa - q_at - q_leak - aa * v), pcav)
     dpb = floor_rate(pb, beta / vb * (q_pb - q_bt + q_leak + ab * v), pcav)
-    return dpa, dpb, stroke, va, vb, q_leak
+    return dpa, dpb, va, vb, q_leak
 
 
-@njit(cache=True, fastmath={"contract", "arcp", "nsz", "reassoc"})
-def makeup_valves(pa, pb, pt, va, vb, dpa, dpb, q_pa, q_at, q_pb, q_bt, q_leak, v, beta, pcav, d, G):
+@njit(**INLINE)
+def makeup_valves(pa, pb, pt, va, vb, dpa, dpb, q_pa, q_at, q_pb, q_bt, q_leak, v, beta, pcav, aa, ab, mk):
     """Make-up check valves from the return line (pressure pt) into the two chambers of a cylinder, at the level of
     a quasi-static poppet: where a chamber is below pt minus the cracking drop, its valve passes
-    Q_mu = min(makeup_flow(pt - p), deficit), the deficit being the outflow the chamber's other flows leave
-    uncovered, max(0, -(Q_PA - Q_AT - Q_leak - A_a v)) (likewise for B). So the rate (2.6) with the valve lies
-    between the rate without it and 0: the valve holds the chamber where its catalogue curve passes the deficit,
-    and never fills it beyond (a poppet and a 5 cm^3 chamber settle in about a microsecond, far below the
-    sub-step; its stiffness, 1e6 1/s, left to the integrator, overshoots by tens of bar in one sub-step of a
-    W-method whose W was built with the valve closed).
+    Q_mu = min(makeup_curve(pt - p), deficit), the deficit being the outflow the chamber's other flows leave
+    uncovered, max(0, -(Q_PA - Q_AT - Q_leak - A_a v)) (likewise for B; areas aa, ab in m^2). So the rate (2.6)
+    with the valve lies between the rate without it and 0: the valve holds the chamber where its catalogue curve
+    passes the deficit, and never fills it beyond (a poppet and a 5 cm^3 chamber settle in about a microsecond,
+    far below the sub-step; its stiffness, 1e6 1/s, left to the integrator, overshoots by tens of bar in one
+    sub-step of a W-method whose W was built with the valve closed).
 
     dpa, dpb: the chamber rates without the valves (:func:`cylinder_chambers`). Returns (dp_a/dt, dp_b/dt (Pa/s),
-    Q_mu,a, Q_mu,b (m^3/s)). A closed valve leaves its chamber's rate as it was, to the bit. Compiled on its own
-    and called, not inlined (as the direct-drive valve): inlined, its terms would let the compiler reassociate the
-    chamber rates of the closed path too (the module docstring on evaluation order).
+    Q_mu,a, Q_mu,b (m^3/s)). A closed valve leaves its chamber's rate as it was, to the bit. mk: makeup_par.
     """
-    q_mua = makeup_flow(pt - pa, G)
+    p_c, p_f, k_f = mk
+    q_mua = makeup_curve(pt - pa, p_c, p_f, k_f)
     if q_mua > 0.0:
-        net = q_pa - q_at - q_leak - d[D_AA] * v
+        net = q_pa - q_at - q_leak - aa * v
         q_mua = min(q_mua, max(-net, 0.0))
         dpa = floor_rate(pa, beta / va * (net + q_mua), pcav)
-    q_mub = makeup_flow(pt - pb, G)
+    q_mub = makeup_curve(pt - pb, p_c, p_f, k_f)
     if q_mub > 0.0:
-        net = q_pb - q_bt + q_leak + d[D_AB] * v
+        net = q_pb - q_bt + q_leak + ab * v
         q_mub = min(q_mub, max(-net, 0.0))
         dpb = floor_rate(pb, beta / vb * (net + q_mub), pcav)
     return dpa, dpb, q_mua, q_mub
 
 
 @njit(**INLINE)
-def rod_forces(t, t0, z, v, pa, pb, stroke, u, d):
-    """Forces on the rod (3.1): pressure force F = p_a A_a - p_b A_b, viscous + smoothed Coulomb friction, end stops
-    (spring-damper outside [0, stroke]) and the external load P_eo = l0 + l1 (t - t0) + la sin(lw t + lph) (N).
+def load_par(X, j):
+    return (X[j + W * (R_U + U_L0)], X[j + W * (R_U + U_L1)], X[j + W * (R_U + U_LA)], X[j + W * (R_U + U_LW)],
+            X[j + W * (R_U + U_LPH)])
 
-    Returns (F, F_friction, F_stop, P_eo).
-    """
-    aa = d[D_AA]
-    ab = d[D_AB]
-    f_p = pa * aa - pb * ab
-    bv = d[D_BV]
-    fc = d[D_FC]
-    vf = d[D_VF]
-    f_fr = bv * v + fc * smooth_sign(v, vf)
-    f_es = 0.0
-    if z > stroke:
-        f_es = -d[D_KSTOP] * (z - stroke) - d[D_BSTOP] * v
-    elif z < 0.0:
-        f_es = -d[D_KSTOP] * z - d[D_BSTOP] * v
-    l0 = u[U_L0]
-    l1 = u[U_L1]
+
+@njit(**INLINE)
+def external_load(t, t0, par):
+    """External load on the rod P_eo = l0 + l1 (t - t0) + la sin(lw t + lph) (N, opposing extension when
+    positive); the sine only where la != 0. par: load_par."""
+    l0, l1, la, lw, lph = par
     load = l0 + l1 * (t - t0)
-    la = u[U_LA]
     if la != 0.0:
-        load += la * math.sin(u[U_LW] * t + u[U_LPH])
-    return f_p, f_fr, f_es, load
+        load += la * math.sin(lw * t + lph)
+    return load
+
+
+@njit(**INLINE)
+def rod_par(X, j):
+    return (X[j + W * D_AA], X[j + W * D_AB], X[j + W * D_STROKE], X[j + W * D_BV], X[j + W * D_FC],
+            X[j + W * D_VF], X[j + W * D_KSTOP], X[j + W * D_BSTOP])
+
+
+@njit(**INLINE)
+def rod_forces(z, v, pa, pb, par):
+    """Forces on the rod (3.1): pressure force F = p_a A_a - p_b A_b, viscous + smoothed Coulomb friction and the
+    end stops (spring-damper outside [0, stroke]). par: rod_par. Returns (F, F_friction, F_stop) (N); the
+    external load is :func:`external_load`."""
+    aa, ab, stroke, bv, fc, vf, k_stop, b_stop = par
+    f_p = pa * aa - pb * ab
+    f_fr = bv * v + fc * smooth_sign(v, vf)
+    out = z - min(max(z, 0.0), stroke)  # how far beyond an end (m)
+    f_es = 0.0
+    if out != 0.0:
+        f_es = -k_stop * out - b_stop * v
+    return f_p, f_fr, f_es
 
 
 @njit(**INLINE)

@@ -29,16 +29,21 @@ The integrators are in :mod:`exo_mj.hydraulics.rk` (RK4, RK-Merson) and :mod:`ex
 single-file model, this module still re-exports the layout, the primitives and (lazily) the integrator kernels.
 """
 
+import math
+
+import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sign, spos, ssqrt: re-exported)
-    armature, coil, control_chamber, control_piston, cylinder_chambers, floor_rate, makeup_valves, metering_edges,
-    pilot_power,
-    pilot_stage, reduced_valve, regulator_spool, relief_valve, rod_accelerations, rod_forces, servo_amplifier,
-    smooth_sign, spool, spos, ssqrt, supply_line, swashplate_pump)
+    NROW, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB,
+    R_QPILOT, R_QSUP, R_VA, R_VB, R_VREF, R_Y, R_ZREF, W, amplifier_par, armature, armature_par, chambers_par, coil,
+    coil_par, control_chamber, control_piston, cylinder_chambers, edges_par, external_load, floor_rate, load_par,
+    makeup_par, makeup_valves, metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, reduced_par,
+    reduced_valve, reference, reference_par, regulator_spool, relief_valve, rod_accelerations, rod_forces, rod_par,
+    servo_amplifier, smooth_sign, spool, spool_par, spos, ssqrt, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
-    G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE,
+    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE,
     I_, NDRV, NPUMP, O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PMU, O_PPA, O_PPB,
     O_PPILOT, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
     OG_PREG, OG_PRELIEF, OG_QGEO, OG_QPUMP, OG_QREG, OG_QRELIEF, OMG, PA, PB, PHI, PS, PUY, PY1, PY2, S_QLOAD, S_T0, V,
@@ -46,8 +51,14 @@ from exo_mj.hydraulics.layout import (
 from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled on its own, called (see there)
 
 # The fastmath flags of the right-hand side and of the integrators' inner loops (the components inline into
-# rhs_core and compile with its flags).
+# rhs_lanes and compile with its flags).
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
+
+
+@njit(cache=True, inline="always")
+def lane_block_size(n):
+    """Length (float64 entries) of the lane block X of n drives (components' module docstring)."""
+    return ((n + W - 1) // W) * NROW * W
 
 
 @njit(cache=True, inline="always")
@@ -62,10 +73,26 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
     return rhs_core(t, y, G, S, D, U, A, dydt, O, OG, True)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True)
 def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
-    """:func:`rhs`; with ``outputs`` False only dydt and the rod force O[:, O_FROD] are written (the stage
-    evaluations of the integrators need nothing else)."""
+    """:func:`rhs`; with ``outputs`` False only dydt and the rod force O[:, O_FROD] are written. Packs D and U into
+    a lane block on every call: the integrators pack once per call and evaluate :func:`rhs_lanes`."""
+    X = np.empty(lane_block_size(D.shape[0]))
+    pack_lanes(D, U, X)
+    return rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
+    """:func:`rhs_core` on the lane block X, into which :func:`exo_mj.hydraulics.components.pack_lanes` has
+    written D and U (X is also the scratch of the evaluation).
+
+    Per block of W drives: (1) a scalar pass copies the drive states into their rows and computes the amplifier
+    reference and the external load (the trigonometry); (2) one loop over the lanes evaluates every drive
+    equation, vectorised by the compiler (no calls, branches as selects; the numpy error model drops the
+    division-by-zero checks that would cut it into blocks); (3) a scalar pass adds the make-up valves, writes dydt
+    and the outputs and sums the supply flow. Then the rod accelerations and the pump.
+    """
     n = D.shape[0]
     beta = G[G_BETA]
     pt = G[G_PT]
@@ -74,83 +101,41 @@ def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
     valve = G[G_VALVE]  # the code of exo_mj.hydraulics.valves.VALVE_TYPES (a float: 0.0, 1.0, ...)
     no_pilot = G[G_FIDELITY] > 0.5 or valve > 0.5  # the branch without the full pilot stage
     voltage = G[G_COILMODE] > 0.5
+    mk = makeup_par(G)
+    p_open = pt - mk[0] if G[G_MKUP] > 0.5 else -math.inf  # a chamber below it opens its make-up valve (Pa)
     ps = y[PS]
     t0 = S[S_T0]
 
     q_drives = 0.0
     # ---------------------------------------------------------------- drives: valve + cylinder force
-    for i in range(n):
-        b = NPUMP + NDRV * i
-        d = D[i]
-        u = U[i]
-        cur = y[b + I_]
-        phi = y[b + PHI]
-        om = y[b + OMG]
-        py1 = y[b + PY1]
-        py2 = y[b + PY2]
-        xs = y[b + XS]
-        vs = y[b + VS]
-        pa = y[b + PA]
-        pb = y[b + PB]
-        z = y[b + Z]
-        v = y[b + V]
-
-        i_d, zref, vref = servo_amplifier(t, t0, z, u, d)
-        dydt[b + I_] = coil(voltage, i_d, cur, om, d)
-        o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt = metering_edges(ps, pt, pa, pb, xs, dpl, d)
-        if no_pilot:  # the reduced level, or a valve type without the paper's pilot stage
-            if valve == 1.0:  # direct drive: force-motor current and spool (a third type: elif valve == 2.0)
-                dcur, dvs = direct_drive_valve(i_d, cur, xs, vs, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d)
-                dydt[b + I_] = dcur
-                dydt[b + XS] = vs
-                dydt[b + VS] = dvs
-                dydt[b + PHI] = 0.0
-                dydt[b + OMG] = 0.0
-                dydt[b + PY1] = 0.0
-                dydt[b + PY2] = 0.0
-                q_pilot = 0.0
-                p_pilot = 0.0
-                p_comp_pilot = 0.0
-            else:  # the nozzle-flapper valve at the reduced level
-                dxs, q_pilot, p_pilot = reduced_valve(ps, pt, cur, xs, dpl, d)
-                p_comp_pilot = 0.0
-                dydt[b + XS] = dxs
-                dydt[b + VS] = 0.0
-                dydt[b + PHI] = 0.0
-                dydt[b + OMG] = 0.0
-                dydt[b + PY1] = 0.0
-                dydt[b + PY2] = 0.0
-        else:  # the paper's nozzle-flapper valve, full level
-            domg, h, h0, p_oc = armature(cur, phi, om, xs, py1, py2, d)
-            dydt[b + PHI] = om
-            dydt[b + OMG] = domg
-            dp1, dp2, a_s, q01, q02, qn1, qn2, v1, v2 = pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta,
-                                                                     pcav, dpl, d)
-            dydt[b + PY1] = dp1
-            dydt[b + PY2] = dp2
-            dvs = spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d)
-            dydt[b + XS] = vs
-            dydt[b + VS] = dvs
-            q_pilot = q01 + q02
-            p_pilot, p_comp_pilot = pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2,
-                                                beta)
-        dpa, dpb, stroke, va, vb, q_leak = cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, d)
-        q_mua = 0.0
-        q_mub = 0.0
-        if G[G_MKUP] > 0.5:  # make-up check valves fitted (read here: see components' docstring on read order)
-            dpa, dpb, q_mua, q_mub = makeup_valves(pa, pb, pt, va, vb, dpa, dpb, q_pa, q_at, q_pb, q_bt, q_leak, v,
-                                                   beta, pcav, d, G)
-        dydt[b + PA] = dpa
-        dydt[b + PB] = dpb
-        f_p, f_fr, f_es, load = rod_forces(t, t0, z, v, pa, pb, stroke, u, d)
-        q_sup = q_pa + q_pb + q_pilot
-        q_drives += q_sup
-        o = O[i]
-        o[O_FROD] = f_p - f_fr - load + f_es  # net force entering the rod equation
-        dydt[b + Z] = v
-        if outputs:
-            _drive_outputs(o, ps, pa, pb, v, beta, f_p, f_fr, q_pa, q_at, q_pb, q_bt, q_sup, q_pilot, i_d, zref,
-                           vref, p_pilot, q_leak, p_comp_pilot, va, vb, dpa, dpb, q_mua, q_mub)
+    for blk in range((n + W - 1) // W):
+        i0 = blk * W
+        o = blk * (NROW * W)  # the compiler sees o, and so every index below, >= 0: no negative-index checks
+        m = min(W, n - i0)
+        nl = (m + 3) // 4 * 4  # whole groups of 4 lanes: no scalar remainder
+        _gather(t, t0, y, X, o, i0, m, nl)
+        if not no_pilot:  # the paper's nozzle-flapper valve, full level
+            for jj in range(nl):
+                j = o + jj
+                rates, extra = _drive_full(ps, pt, dpl, beta, pcav, voltage, _lane_state(X, j), amplifier_par(X, j),
+                                           coil_par(X, j), edges_par(X, j), armature_par(X, j), pilot_par(X, j),
+                                           spool_par(X, j), chambers_par(X, j), rod_par(X, j))
+                _lane_store(X, j, rates, extra)
+        elif valve == 1.0:  # direct drive: force-motor current and spool (a third type: elif valve == 2.0)
+            for jj in range(m):
+                j = o + jj
+                rates, extra = _drive_direct(ps, pt, dpl, beta, pcav, voltage, _lane_state(X, j),
+                                             amplifier_par(X, j), coil_par(X, j), edges_par(X, j), D[i0 + jj],
+                                             chambers_par(X, j), rod_par(X, j))
+                _lane_store(X, j, rates, extra)
+        else:  # the nozzle-flapper valve at the reduced level
+            for jj in range(nl):
+                j = o + jj
+                rates, extra = _drive_reduced(ps, pt, dpl, beta, pcav, voltage, _lane_state(X, j),
+                                              amplifier_par(X, j), coil_par(X, j), edges_par(X, j),
+                                              reduced_par(X, j), chambers_par(X, j), rod_par(X, j))
+                _lane_store(X, j, rates, extra)
+        q_drives += _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O)
 
     rod_accelerations(n, U, A, O, dydt)
 
@@ -179,38 +164,196 @@ def rhs_core(t, y, G, S, D, U, A, dydt, O, OG, outputs):
 
 
 @njit(cache=True, inline="always")
-def _drive_outputs(o, ps, pa, pb, v, beta, f_p, f_fr, q_pa, q_at, q_pb, q_bt, q_sup, q_pilot, i_d, zref, vref,
+def _gather(t, t0, y, X, o, i0, m, nl):
+    """Pass (1) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1, nl lanes): states into their rows, the
+    reference (its sine once per distinct argument) and the external load. Unused lanes copy the first drive."""
+    last = math.nan
+    s = 0.0
+    c = 0.0
+    for jj in range(nl):
+        i = i0 + jj if jj < m else i0
+        j = o + jj
+        b = NPUMP + NDRV * i
+        for k in range(NDRV):
+            X[j + W * (R_Y + k)] = y[b + k]
+        zref, vref, amp, w, arg = reference(t, t0, reference_par(X, j))
+        if amp != 0.0:
+            if arg != last:  # drives with the same frequency and phase share the sine
+                s = math.sin(arg)
+                c = math.cos(arg)
+                last = arg
+            zref += amp * s
+            vref += amp * w * c
+        X[j + W * R_ZREF] = zref
+        X[j + W * R_VREF] = vref
+        X[j + W * R_LOAD] = external_load(t, t0, load_par(X, j))
+
+
+@njit(cache=True, inline="always")
+def _lane_state(X, j):
+    """The lane's 11 drive states and its reference position, velocity and external load (from pass 1)."""
+    return (X[j + W * (R_Y + I_)], X[j + W * (R_Y + PHI)], X[j + W * (R_Y + OMG)], X[j + W * (R_Y + PY1)],
+            X[j + W * (R_Y + PY2)], X[j + W * (R_Y + XS)], X[j + W * (R_Y + VS)], X[j + W * (R_Y + PA)],
+            X[j + W * (R_Y + PB)], X[j + W * (R_Y + Z)], X[j + W * (R_Y + V)], X[j + W * R_ZREF],
+            X[j + W * R_VREF], X[j + W * R_LOAD])
+
+
+@njit(cache=True, inline="always")
+def _lane_store(X, j, rates, extra):
+    """Write the lane's valve rates (dI, dphi, domega, dp_y1, dp_y2, dx_s, dv_s) and what _drive_back returns."""
+    X[j + W * (R_F + I_)] = rates[0]
+    X[j + W * (R_F + PHI)] = rates[1]
+    X[j + W * (R_F + OMG)] = rates[2]
+    X[j + W * (R_F + PY1)] = rates[3]
+    X[j + W * (R_F + PY2)] = rates[4]
+    X[j + W * (R_F + XS)] = rates[5]
+    X[j + W * (R_F + VS)] = rates[6]
+    X[j + W * (R_F + PA)] = extra[0]
+    X[j + W * (R_F + PB)] = extra[1]
+    X[j + W * (R_F + Z)] = extra[2]
+    X[j + W * (R_F + V)] = 0.0  # rod_accelerations writes dydt there
+    X[j + W * R_FROD] = extra[3]
+    X[j + W * R_QSUP] = extra[4]
+    X[j + W * R_QPILOT] = extra[5]
+    X[j + W * R_PPILOT] = extra[6]
+    X[j + W * R_PCOMPP] = extra[7]
+    X[j + W * R_FP] = extra[8]
+    X[j + W * R_FFR] = extra[9]
+    X[j + W * R_QPA] = extra[10]
+    X[j + W * R_QAT] = extra[11]
+    X[j + W * R_QPB] = extra[12]
+    X[j + W * R_QBT] = extra[13]
+    X[j + W * R_QLEAK] = extra[14]
+    X[j + W * R_VA] = extra[15]
+    X[j + W * R_VB] = extra[16]
+    X[j + W * R_ID] = extra[17]
+
+
+@njit(cache=True, inline="always")
+def _drive_back(beta, pcav, st, edges, q_pilot, p_pilot, p_comp_pilot, i_d, chambers, rod):
+    """The lane's cylinder chambers (without make-up valves) and rod forces: the tuple _lane_store writes."""
+    pa, pb, z, v, load = st[7], st[8], st[9], st[10], st[13]
+    q_pa, q_at, q_pb, q_bt = edges[6], edges[7], edges[8], edges[9]
+    dpa, dpb, va, vb, q_leak = cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, chambers)
+    f_p, f_fr, f_es = rod_forces(z, v, pa, pb, rod)
+    frod = f_p - f_fr - load + f_es  # net force entering the rod equation
+    return (dpa, dpb, v, frod, q_pa + q_pb + q_pilot, q_pilot, p_pilot, p_comp_pilot, f_p, f_fr, q_pa, q_at, q_pb,
+            q_bt, q_leak, va, vb, i_d)
+
+
+@njit(cache=True, inline="always")
+def _drive_full(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, arm_p, pil_p, spool_p, chambers, rod):
+    """One lane, the paper's nozzle-flapper valve at the full level: (2.1)-(2.6), (3.1). st: _lane_state; the
+    rest the components' parameter tuples. Returns (rates, extra) for _lane_store."""
+    cur, phi, om, py1, py2, xs, vs, pa, pb, z, v, zref, vref, load = st
+    i_d = servo_amplifier(z, zref, vref, amp)
+    dcur = coil(voltage, i_d, cur, om, coil_p)
+    edges = metering_edges(ps, pt, pa, pb, xs, dpl, edge_p)
+    o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt = edges
+    domg, h, h0, p_oc = armature(cur, phi, om, xs, py1, py2, arm_p)
+    dp1, dp2, a_s, q01, q02, qn1, qn2, v1, v2 = pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl, pil_p)
+    dvs = spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, spool_p)
+    p_pilot, p_comp_pilot = pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2, beta)
+    extra = _drive_back(beta, pcav, st, edges, q01 + q02, p_pilot, p_comp_pilot, i_d, chambers, rod)
+    return (dcur, om, domg, dp1, dp2, vs, dvs), extra
+
+
+@njit(cache=True, inline="always")
+def _drive_reduced(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, red_p, chambers, rod):
+    """One lane, the nozzle-flapper valve at the reduced level (first-order spool, quasi-static pilot)."""
+    cur, phi, om, py1, py2, xs, vs, pa, pb, z, v, zref, vref, load = st
+    i_d = servo_amplifier(z, zref, vref, amp)
+    dcur = coil(voltage, i_d, cur, om, coil_p)
+    edges = metering_edges(ps, pt, pa, pb, xs, dpl, edge_p)
+    dxs, q_pilot, p_pilot = reduced_valve(ps, pt, cur, xs, dpl, red_p)
+    extra = _drive_back(beta, pcav, st, edges, q_pilot, p_pilot, 0.0, i_d, chambers, rod)
+    return (dcur, 0.0, 0.0, 0.0, 0.0, dxs, 0.0), extra
+
+
+@njit(cache=True, inline="always")
+def _drive_direct(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, d, chambers, rod):
+    """One lane, the direct-drive valve (its component takes the drive's row d of D; a call, not vectorised)."""
+    cur, phi, om, py1, py2, xs, vs, pa, pb, z, v, zref, vref, load = st
+    i_d = servo_amplifier(z, zref, vref, amp)
+    edges = metering_edges(ps, pt, pa, pb, xs, dpl, edge_p)
+    o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt = edges
+    dcur, dvs = direct_drive_valve(i_d, cur, xs, vs, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d)
+    extra = _drive_back(beta, pcav, st, edges, 0.0, 0.0, 0.0, i_d, chambers, rod)
+    return (dcur, 0.0, 0.0, 0.0, 0.0, vs, dvs), extra
+
+
+@njit(cache=True, inline="always")
+def _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O):
+    """Pass (3) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1): the make-up valves where a chamber is
+    below p_open (Pa), dydt, the rod forces O[:, O_FROD] and (outputs) the rows of O. Returns the block's supply
+    flow (m^3/s). Calls nothing with a branch that takes an array inside its loop (see components: the readers)."""
+    q_drives = 0.0
+    for jj in range(m):
+        j = o + jj
+        i = i0 + jj
+        b = NPUMP + NDRV * i
+        pa = y[b + PA]
+        pb = y[b + PB]
+        v = y[b + V]
+        dpa = X[j + W * (R_F + PA)]
+        dpb = X[j + W * (R_F + PB)]
+        q_mua = 0.0
+        q_mub = 0.0
+        if pa < p_open or pb < p_open:
+            dpa, dpb, q_mua, q_mub = makeup_valves(pa, pb, pt, X[j + W * R_VA], X[j + W * R_VB], dpa, dpb,
+                                                   X[j + W * R_QPA], X[j + W * R_QAT], X[j + W * R_QPB],
+                                                   X[j + W * R_QBT], X[j + W * R_QLEAK], v, beta, pcav,
+                                                   X[j + W * D_AA], X[j + W * D_AB], mk)
+        for k in range(NDRV):
+            dydt[b + k] = X[j + W * (R_F + k)]
+        dydt[b + PA] = dpa
+        dydt[b + PB] = dpb
+        O[i, O_FROD] = X[j + W * R_FROD]
+        q_sup = X[j + W * R_QSUP]
+        q_drives += q_sup
+        if outputs:
+            _drive_outputs(O, i, ps, pa, pb, v, beta, X[j + W * R_FP], X[j + W * R_FFR], X[j + W * R_QPA],
+                           X[j + W * R_QAT], X[j + W * R_QPB], X[j + W * R_QBT], q_sup, X[j + W * R_QPILOT],
+                           X[j + W * R_ID], X[j + W * R_ZREF], X[j + W * R_VREF], X[j + W * R_PPILOT],
+                           X[j + W * R_QLEAK], X[j + W * R_PCOMPP], X[j + W * R_VA], X[j + W * R_VB], dpa, dpb,
+                           q_mua, q_mub)
+    return q_drives
+
+
+@njit(cache=True, inline="always")
+def _drive_outputs(O, i, ps, pa, pb, v, beta, f_p, f_fr, q_pa, q_at, q_pb, q_bt, q_sup, q_pilot, i_d, zref, vref,
                    p_pilot, q_leak, p_comp_pilot, va, vb, dpa, dpb, q_mua, q_mub):
-    """One drive's row of O: forces (N), flows (m^3/s), demanded current and reference, and the ledger powers (W).
+    """Drive i's row of O: forces (N), flows (m^3/s), demanded current and reference, and the ledger powers (W).
+    Without branches (a select for the positive part): it takes O (see components: the readers).
 
     Make-up valves: the oil they take from the return line enters the chamber with the power p q_mu; the ledger
     books -(p_a q_mu,a + p_b q_mu,b): their throttling (p_t - p) q_mu less the p_t q_mu they take back from the
     return line, which the meter-out edges' p q_out booked as lost (equal to the throttling for p_t = 0)."""
     p_use = f_p * v
-    o[O_FNET] = f_p - f_fr  # what the cylinder applies to the body (N, + extends)
-    o[O_FP] = f_p
-    o[O_FFRIC] = f_fr
-    o[O_QA] = q_pa - q_at
-    o[O_QB] = q_pb - q_bt
-    o[O_QSUP] = q_sup
-    o[O_QPILOT] = q_pilot
-    o[O_ID] = i_d
-    o[O_ZREF] = zref
-    o[O_VREF] = vref
+    O[i, O_FNET] = f_p - f_fr  # what the cylinder applies to the body (N, + extends)
+    O[i, O_FP] = f_p
+    O[i, O_FFRIC] = f_fr
+    O[i, O_QA] = q_pa - q_at
+    O[i, O_QB] = q_pb - q_bt
+    O[i, O_QSUP] = q_sup
+    O[i, O_QPILOT] = q_pilot
+    O[i, O_ID] = i_d
+    O[i, O_ZREF] = zref
+    O[i, O_VREF] = vref
     # ledger (W)
-    o[O_PUSE] = p_use
-    o[O_PUSEPOS] = p_use if p_use > 0.0 else 0.0
-    o[O_PPA] = (ps - pa) * q_pa
-    o[O_PAT] = pa * q_at
-    o[O_PPB] = (ps - pb) * q_pb
-    o[O_PBT] = pb * q_bt
-    o[O_PPILOT] = p_pilot
-    o[O_PLEAK] = (pa - pb) * q_leak
-    o[O_PCOMP] = p_comp_pilot + pa * va / beta * dpa + pb * vb / beta * dpb
-    o[O_PFRIC] = f_fr * v
-    o[O_QMUA] = q_mua
-    o[O_QMUB] = q_mub
-    o[O_PMU] = -(pa * q_mua + pb * q_mub)
+    O[i, O_PUSE] = p_use
+    O[i, O_PUSEPOS] = max(p_use, 0.0)
+    O[i, O_PPA] = (ps - pa) * q_pa
+    O[i, O_PAT] = pa * q_at
+    O[i, O_PPB] = (ps - pb) * q_pb
+    O[i, O_PBT] = pb * q_bt
+    O[i, O_PPILOT] = p_pilot
+    O[i, O_PLEAK] = (pa - pb) * q_leak
+    O[i, O_PCOMP] = p_comp_pilot + pa * va / beta * dpa + pb * vb / beta * dpb
+    O[i, O_PFRIC] = f_fr * v
+    O[i, O_QMUA] = q_mua
+    O[i, O_QMUB] = q_mub
+    O[i, O_PMU] = -(pa * q_mua + pb * q_mub)
 
 
 @njit(cache=True, inline="always")
