@@ -10,15 +10,22 @@ Here the walk is solved per half cycle (left heel strike at phase 0, the right l
 
 * single support (FOOT_FLAT <= phase < 0.5): the stance ankle keeps the left sole flat, exactly
   (foot pitch = pitch - hip + knee - ankle = 0, the hinge signs of models/exo.xml); the swing ankle is the gait
-  table's plus a small smooth offset (n_swing knots) that lands the heel on the floor;
-* double support (0 <= phase < FOOT_FLAT): the leading heel and the trailing toe are pinned on the floor, a step
-  s0 apart: both ankles by Newton's method on the closure (2 equations, 2 unknowns) at each sample;
-* the one free function, the pelvis pitch (a periodic spline, n_pitch knots per half cycle), is chosen by least
-  squares so that the multibody ZMP p = [sum m x (z'' + g) - sum m z x'' - sum I_yy theta''] / sum m (z'' + g)
+  table's plus a smooth offset (n_swing knots) that starts at toe-off with the double support's angle and rate;
+* double support (0 <= phase < FOOT_FLAT): the leading foot rolls on its heel (the heel rocker), its pitch
+  prescribed as beta0 (1 - s)^2 (1 + c s), s = phase / FOOT_FLAT: monotone from its landing pitch beta0 to flat,
+  with zero rate at foot flat (no toe through the floor, no slap); the trailing toe is pinned on the floor a step
+  s0 behind the leading heel: the trailing ankle and knee by Newton's method on the closure (2 equations,
+  2 unknowns) at each sample, so the pelvis pitch stays a smooth free function; the trailing knee's departure from
+  the table (a few degrees) fades out over the first 15 % of the cycle of its swing;
+* the free functions, the pelvis pitch (a periodic spline, n_pitch knots per half cycle), the swing ankle offset,
+  the rocker shape c and the step s0, are chosen by least squares so that the multibody ZMP
+  p = [sum m x (z'' + g) - sum m z x'' - sum I_yy theta''] / sum m (z'' + g)
   (every body's centre of mass and rotational inertia; Vukobratovic and Borovac 2004, docs/sources.md#balance-planning)
   stays ``zmp_margin`` inside the support (the stance sole; between trailing toe and leading heel in double
-  support), the heel strike lands on the floor at the step, the leading foot is flat at FOOT_FLAT, and the ankle
-  rates are continuous across the contact events.
+  support), the trailing foot is flat when the heel lands, the swing foot clears the floor, the ankle rates are
+  continuous across heel strike and within ``max_ankle_rate``, the ankles inside their joint range, the pelvis
+  pitch near ``pitch_nominal`` and smooth, and the walk's start posture (mid-stance, ``start_phase``) stands by
+  itself (centre of mass ``start_margin`` inside the stance sole).
 
 This replaces the cart-table preview control of Kajita et al. (2003) by its periodic equivalent: the same ZMP
 condition, solved as a boundary-value problem over the periodic gait on the full multibody model rather than by
@@ -96,24 +103,32 @@ class _Kin:
             out += [pos + motion._rot(ang, heel), pos + motion._rot(ang, toe)]
         return tuple(out)
 
-    def close_double_support(self, q, s0, iters=12):
-        """Ankles of both legs (in place in q) such that left heel - right toe = (s0, 0); returns the residual (m)."""
-        aL, aR = self.adr["left", "ankle"], self.adr["right", "ankle"]
+    def close_double_support(self, q, s0, iters=16, unknowns=("left_ankle", "right_ankle"), beta=None):
+        """Pin the left heel and the right toe a step apart, left heel - right toe = (s0, 0), by Newton's method on
+        the two ``unknowns`` (qpos of the left / right ankle or the root pitch, in place in q). With ``beta`` (k,)
+        the left (leading) ankle follows the pitch so that the left foot pitch is beta (rad, < 0 toe up). Returns
+        the residual (m)."""
+        a = [self.pitch if u == "pitch" else self.adr[tuple(u.split("_"))] for u in unknowns]
+        aL = self.adr["left", "ankle"]
         eps = 1e-6
+
+        def res(qq):
+            if beta is not None:
+                qq[:, aL] = self.flat_ankle(qq, "left") - beta
+            lh, _, _, rt = self.corners(qq)
+            return np.stack([lh[:, 0] - rt[:, 0] - s0, lh[:, 1] - rt[:, 1]], axis=1)
+
         for _ in range(iters):
-            lh, _, _, rt = self.corners(q)
-            r = np.stack([lh[:, 0] - rt[:, 0] - s0, lh[:, 1] - rt[:, 1]], axis=1)
+            r = res(q)
             J = np.empty((len(q), 2, 2))
-            for c, a in enumerate((aL, aR)):
+            for c, ac in enumerate(a):
                 qq = q.copy()
-                qq[:, a] += eps
-                lh2, _, _, rt2 = self.corners(qq)
-                J[:, :, c] = (np.stack([lh2[:, 0] - rt2[:, 0] - s0, lh2[:, 1] - rt2[:, 1]], axis=1) - r) / eps
-            dx = np.linalg.solve(J, -r[:, :, None])[:, :, 0]
-            q[:, aL] += dx[:, 0]
-            q[:, aR] += dx[:, 1]
-        lh, _, _, rt = self.corners(q)
-        return np.hypot(lh[:, 0] - rt[:, 0] - s0, lh[:, 1] - rt[:, 1])
+                qq[:, ac] += eps
+                J[:, :, c] = (res(qq) - r) / eps
+            dx = np.clip(np.linalg.solve(J, -r[:, :, None])[:, :, 0], -0.1, 0.1)  # rad: damped far from the root
+            q[:, a[0]] += dx[:, 0]
+            q[:, a[1]] += dx[:, 1]
+        return np.hypot(*res(q).T)
 
     def bodies(self, q):
         """Link pitch (k, nb) and centre-of-mass position (k, nb, 2) of every body (root x = z = 0)."""
@@ -166,126 +181,189 @@ def _support_bounds(ds, wlh, wlt, wrt, n):
     return np.where(ds, wrt[:n, 0], wlh[:n, 0]), np.where(ds, wlh[:n, 0], wlt[:n, 0])
 
 
+def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15):
+    """The planner's walk over the half cycle as a function of its unknowns u (:func:`plan_walk`): returns
+    ``half_cycle(u, phases)`` -> (q (k, nq), closure residual (k,), leading foot pitch at heel strike (rad), trailing
+    knee's departure from the table at heel strike (rad)) and ``table(joint, ph, nu=0)`` (the gait table, rad).
+    FF: foot flat = trailing toe-off (fraction of the cycle); d_ph: the phase step of the one-sided slopes at the
+    events; knee_fade: fraction of the cycle over which the trailing knee's departure fades out in the swing."""
+    kp = np.arange(n_pitch) * 0.5 / n_pitch
+    swing_lo, swing_hi = 0.5 + FF, 1.0
+    ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
+    aL, aR, P, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.pitch, kin.adr["right", "knee"]
+
+    def table(joint, ph, nu=0):
+        """The gait table's angle of ``joint`` (rad) at leg phases ph (its slope per unit phase with nu = 1)."""
+        return kin.sp[joint](ph, nu)
+
+    def sp_ank(ph, nu=0):
+        return table("ankle", ph, nu)
+
+
+    def double_support(u, phases):
+        """q (k, nq) in double support at half-cycle phases in [0, FF] (module docstring), the closure residual,
+        the leading foot's pitch at heel strike and the trailing knee's departure from the table there (rad)."""
+        c, s0 = u[-2], u[-1]
+        pf = motion._periodic(kp, u[:n_pitch], 0.5)
+        q = kin.angles(phases, pf(phases))
+        q[:, aR] = kin.flat_ankle(q, "right")
+        q0 = kin.angles(np.zeros(1), pf(np.zeros(1)))  # heel strike: the leading ankle the table's
+        q0[:, aR] = kin.flat_ankle(q0, "right")
+        k_table0 = q0[0, kR]
+        kin.close_double_support(q0, s0, unknowns=("right_ankle", "right_knee"))
+        beta0 = kin.flat_ankle(q0, "left")[0] - q0[0, aL]  # the leading foot's pitch at heel strike (< 0: toe up)
+        s = np.clip(phases / FF, 0.0, 1.0)
+        beta = beta0 * (1 - s) ** 2 * (1 + c * s)  # heel rocker: monotone to flat, flat with zero rate at FF
+        res = kin.close_double_support(q, s0, unknowns=("right_ankle", "right_knee"), beta=beta)
+        return q, res, beta0, q0[0, kR] - k_table0
+
+    def events(u):
+        """Trailing ankle and knee departure (value, slope per unit phase) at foot flat (FF)."""
+        ph = np.array([FF - d_ph, FF])
+        q = double_support(u, ph)[0]
+        a, k = q[:, aR], q[:, kR] - table("knee", ph + 0.5)
+        return (a[1], (a[1] - a[0]) / d_ph), (k[1], (k[1] - k[0]) / d_ph)
+
+    def splines(u):
+        """The swing ankle offset (leg phase 0.5 + FF..1) clamped to the double support's value and slope at
+        toe-off; the trailing knee's departure, faded out over ``knee_fade`` from toe-off (cubic Hermite)."""
+        (af, daf), (kf, dkf) = events(u)
+        off0 = af - sp_ank(swing_lo)
+        doff0 = daf - sp_ank(swing_lo, 1)
+        swing = CubicSpline(np.concatenate([[swing_lo], ks, [swing_hi]]),
+                            np.concatenate([[off0], u[n_pitch:n_pitch + n_swing], [0.0]]),
+                            bc_type=((1, doff0), (2, 0.0)))
+        knee = CubicSpline([swing_lo, swing_lo + knee_fade], [kf, 0.0], bc_type=((1, dkf), (1, 0.0)))
+        return swing, lambda ph: np.where(ph < swing_lo + knee_fade, knee(np.minimum(ph, swing_lo + knee_fade)), 0.0)
+
+    def half_cycle(u, phases):
+        """q (k, nq) over half-cycle phases [0, 0.5), the double-support closure residual (k,), the leading foot's
+        pitch and the trailing knee's departure at heel strike."""
+        swing, knee = splines(u)
+        d = phases < FF - 1e-12
+        q = kin.angles(phases, motion._periodic(kp, u[:n_pitch], 0.5)(phases))
+        phR = (phases + 0.5) % 1.0
+        phR = np.where(phR < 1e-12, 1.0, phR)
+        q[:, aL] = kin.flat_ankle(q, "left")
+        q[:, aR] = sp_ank(phR) + swing(np.clip(phR, swing_lo, 1.0))
+        q[:, kR] += knee(np.clip(phR, swing_lo, 1.0))
+        res = np.zeros(len(phases))
+        qd, res_d, beta0, kdev0 = double_support(u, phases[d] if d.any() else np.zeros(1))
+        if d.any():
+            q[d] = qd
+            res[d] = res_d
+        return q, res, beta0, kdev0
+
+    return half_cycle, table
+
+
 def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal=0.08, zmp_margin=0.03,
-              clearance=motion.SWING_CLEARANCE, arm_swing=0.3, elbow=0.35, max_nfev=40):
+              clearance=motion.SWING_CLEARANCE, arm_swing=0.3, elbow=0.35, max_nfev=60, max_ankle_rate=3.0,
+              foot_flat=motion.FOOT_FLAT, start_phase=0.3, start_margin=0.08, u0=None):
     """Solve the dynamically consistent walk (module docstring). Returns a :class:`exo_mj.motion.WalkSolution`
-    (pitch(phase) period 0.5, ankle_offset(leg phase) period 1 = ankle - gait table) whose ``info`` holds the step,
-    the closure residuals and the planned ZMP margins (m)."""
+    (pitch(phase) period 0.5, ankle_offset(leg phase) period 1) whose ``info`` holds the step, the closure
+    residuals, the planned ZMP margins (m), the largest planned ankle rate (rad/s) and knee departure (deg).
+
+    Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
+    knots (rad), the shape c of the heel rocker and the step s0 (m); ``u0`` a warm start. ankle_offset(leg phase)
+    is (k, 2): the ankle's and the knee's departure from the gait table (rad)."""
     from scipy.optimize import least_squares
 
     kin = _Kin(model, arm_swing, elbow)
-    FF = motion.FOOT_FLAT
+    FF = foot_flat  # foot flat of the leading foot = toe-off of the trailing one (fraction of the cycle)
     half = np.arange(n) / (2 * n)  # [0, 0.5)
     ds = half < FF - 1e-12
     ss = ~ds
     kp = np.arange(n_pitch) * 0.5 / n_pitch
-    swing_lo, swing_hi = 0.5 + FF, 1.0
-    ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
     dtp = stride_time / (2 * n)
-    aL, aR = kin.adr["left", "ankle"], kin.adr["right", "ankle"]
-    sp_ank = kin.sp["ankle"]
+    aL, aR, P, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.pitch, kin.adr["right", "knee"]
+    ankle_lo, ankle_hi = model.jnt_range[model.joint("left_ankle").id] + np.array([0.03, -0.03])
+    half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing)
     mass = kin.pl.mass
     clear = clearance * np.sin(np.pi * np.clip((half - FF) / (0.5 - FF), 0, 1)) ** 0.5
 
-    def swing_offset(u_s, off0, ph):
-        """Offset (rad) of the swing ankle at leg phases ph in [swing_lo, 1]: ``off0`` at toe-off (the trailing
-        ankle where the double support ends), zero at heel strike."""
-        x = np.concatenate([[swing_lo], ks, [swing_hi]])
-        y = np.concatenate([[off0], u_s, [0.0]])
-        return CubicSpline(x, y, bc_type="natural")(ph)
-
-    def toe_off_offset(u):
-        """The trailing ankle at the end of the double support minus the table's (rad)."""
-        ph = np.array([FF])
-        q = kin.angles(ph, motion._periodic(kp, u[:n_pitch], 0.5)(ph))
-        q[:, aL] = kin.flat_ankle(q, "left")
-        q[:, aR] = kin.flat_ankle(q, "right")
-        kin.close_double_support(q, u[-1])
-        return float(q[0, aR] - sp_ank(0.5 + FF))
-
-    def half_cycle(u, phases):
-        """q (k, nq) over half-cycle phases with the ankles of the module docstring, the DS closure residual."""
-        pf = motion._periodic(kp, u[:n_pitch], 0.5)
-        s0 = u[-1]
-        p = pf(phases % 0.5)
-        q = kin.angles(phases, p)
-        phR = (phases + 0.5) % 1.0
-        phR = np.where(phR < 1e-12, 1.0, phR)
-        q[:, aL] = kin.flat_ankle(q, "left")
-        q[:, aR] = sp_ank(phR) + swing_offset(u[n_pitch:n_pitch + n_swing], toe_off_offset(u),
-                                              np.clip(phR, swing_lo, 1.0))
-        d = phases < FF - 1e-12
-        res = np.zeros(len(phases))
-        if d.any():
-            qd = q[d]
-            qd[:, aR] = kin.flat_ankle(qd, "right")  # Newton from both soles flat
-            res[d] = kin.close_double_support(qd, s0)
-            q[d] = qd
-        return q, p
-
-    # the grid plus the two event samples of the residual: just before heel strike and just before foot flat
-    grid = np.concatenate([half, [0.5 - 1e-9, FF - 1e-9]])
-
-    def evaluate(u, extra=False):
-        qa, pa = half_cycle(u, grid)
-        q, p = qa[:n], pa[:n]
+    def evaluate(u):
+        q, res, beta0, kdev0 = half_cycle(u, half)
         lh, lt, rh, rt = kin.corners(q)
-        # the leg's whole cycle of ankle angles: left over [0, 0.5), right over [0.5, 1)
-        ankle = np.concatenate([q[:, aL], q[:, aR]])
-        if extra:
-            return q, p, lh, lt, rh, rt, ankle, qa[n:n + 1], qa[n + 1:]
-        return q, p, lh, lt, rh, rt, ankle
+        ankle = np.concatenate([q[:, aL], q[:, aR]])  # the leg's whole cycle: left over [0, 0.5), right after
+        return q, lh, lt, rh, rt, ankle, beta0, kdev0
 
     def residual(u):
-        q, p, lh, lt, rh, rt, ankle, qe, qf = evaluate(u, extra=True)
+        q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
         r = []
-        # heel strike at phase 0.5: the swing heel on the floor, s0 ahead of the stance toe
-        elh, elt, erh, _ = kin.corners(qe)
-        r.append([300 * (erh[0, 1] - elh[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - u[-1])])
-        # foot flat at FOOT_FLAT: the double-support closure leaves the leading sole flat there
-        r.append([300 * (qf[0, aL] - kin.flat_ankle(qf, "left")[0])])
-        # rockers in double support: leading toe above its heel, trailing heel above its toe
-        r.append(100 * np.minimum(lt[ds, 1] - lh[ds, 1], 0))
+        # heel strike: the trailing foot still flat (its heel down) and its knee the table's when the heel lands
+        r.append([300 * (rh[0, 1] - rt[0, 1]), 30 * kdev0])
+        # the leading foot lands toe up (at least 5 deg), trailing heel above its toe in double support
+        r.append([100 * min(-beta0 - np.radians(5.0), 0.0)])
         r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))
         # swing foot clear of the floor in single support
-        r.append(100 * np.minimum(np.minimum(rh[ss, 1], rt[ss, 1]) - lh[ss, 1] - clear[ss], 0))
-        # ankle rates continuous across the contact events (one-sided slopes, rad per sample)
-        for i in (0, int(round(FF * 2 * n)), n, n + int(round(FF * 2 * n))):
+        r.append(300 * np.minimum(np.minimum(rh[ss, 1], rt[ss, 1]) - lh[ss, 1] - clear[ss], 0))
+        # ankle rates continuous across heel strike (the leading and the trailing ankle; rad per sample)
+        for i in (0, n):
             a = np.roll(ankle, -i)
             r.append([3.0 * ((a[1] - a[0]) - (a[-1] - a[-2]))])
-        # ZMP inside the support with a margin
+        # the ankles inside their joint range (models/exo.xml), 0.03 rad clear of its ends
+        r.append(100 * np.maximum(ankle - ankle_hi, 0))
+        r.append(100 * np.maximum(ankle_lo - ankle, 0))
+        # ankle rate within what the drive can follow (rad/s)
+        rate = np.diff(np.append(ankle, ankle[0])) / dtp
+        r.append(3.0 * np.maximum(np.abs(rate) - max_ankle_rate, 0))
+        # a smooth swing ankle: its acceleration (rad/s^2) over the swing (the right leg's [0.5 + FF, 1))
+        sw = np.concatenate([ankle[n - 1:], ankle[:1]])[np.arange(n + 2) >= int(np.ceil(FF * 2 * n))]
+        r.append(0.03 * (sw[2:] - 2 * sw[1:-1] + sw[:-2]) / dtp**2)
+        # a smooth trunk: the pelvis pitch acceleration (rad/s^2) over the whole half cycle
+        p = np.concatenate([q[-1:, P], q[:, P], q[:1, P]])
+        r.append(0.05 * (p[2:] - 2 * p[1:-1] + p[:-2]) / dtp**2)
+        # ZMP inside the support with a margin; the support carries at least half the weight (no near fall)
         com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n)
+        zc = com[:, :, 1] @ mass / mass.sum()
+        zdd = (np.roll(zc, -1) - 2 * zc + np.roll(zc, 1)) / dtp**2
+        r.append(30 * np.minimum(zdd / GRAVITY + 0.5, 0))
         zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
         lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
+        # the walk starts from rest at ``start_phase`` (motion.start_phase): the centre of mass over the stance
+        # sole there, ``start_margin`` inside its edges (it stands by itself)
+        i0 = int(round(start_phase * 2 * n)) % n
+        xc = com[i0, :, 0] @ mass / mass.sum()
+        r.append([300 * min(xc - lo[i0] - start_margin, 0.0), 300 * min(hi[i0] - start_margin - xc, 0.0)])
         lo = lo + zmp_margin
         hi = hi - zmp_margin
         r.append(30 * np.minimum(zmp - lo, 0))
         r.append(30 * np.minimum(hi - zmp, 0))
         r.append(1.0 * (zmp - 0.5 * (lo + hi)))
-        # regularisation: pitch near nominal and smooth, swing ankle near the table
-        r.append(1.0 * (u[:n_pitch] - pitch_nominal))
-        r.append(3.0 * np.diff(np.append(u[:n_pitch], u[0]), 2))
-        r.append(0.5 * u[n_pitch:n_pitch + n_swing])
+        # regularisation: pitch near nominal, swing ankle near the table, the trailing knee near the table
+        r.append(10.0 * (u[:n_pitch] - pitch_nominal))
+        r.append(3.0 * u[n_pitch:n_pitch + n_swing])
+        r.append(3.0 * (q[ds, kR] - table("knee", half[ds] + 0.5)))
         return np.concatenate([np.atleast_1d(np.asarray(x, float)) for x in r])
 
-    u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.3]])
+    if u0 is None:
+        u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0, 0.31]])
     sol = least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.05), ftol=1e-10, xtol=1e-10,
                         max_nfev=max_nfev)
     u = sol.x
-    q, p, lh, lt, rh, rt, ankle = evaluate(u)
+    q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
+    # the exported splines through a 4x finer sampling of the same half cycle (the closure between the samples)
+    fine = np.arange(4 * n) / (8 * n)
+    qf, res_f, _, _ = half_cycle(u, fine)
     pf = motion._periodic(kp, u[:n_pitch], 0.5)
-    leg_phase = np.arange(2 * n) / (2 * n)
-    offset = CubicSpline(np.append(leg_phase, 1.0), np.append(ankle - sp_ank(leg_phase), ankle[0] - sp_ank(0.0)),
-                         bc_type="periodic")
-    ds_res = kin.close_double_support(q[ds].copy(), u[-1], iters=0)
+    leg_phase = np.arange(8 * n) / (8 * n)
+    ank_f = np.concatenate([qf[:, aL], qf[:, aR]])
+    knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kR]])
+    dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)  # (8n, 2) rad
+    offset = CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic")
     com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n)
     zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
     lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
     margin = np.minimum(zmp - lo, hi - zmp)
+    rate = np.diff(np.append(ankle, ankle[0])) / dtp
     info = dict(cost=float(sol.cost), nfev=int(sol.nfev), message=sol.message, step=float(step),
-                ds_closure_mm=float(ds_res.max() * 1e3), flat_mm=float(np.abs(lh[ss, 1] - lt[ss, 1]).max() * 1e3),
+                ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss, 1] - lt[ss, 1]).max() * 1e3),
                 zmp_min_margin_m=float(margin.min()), zmp_margin_ds_m=float(margin[ds].min()),
-                zmp_margin_ss_m=float(margin[ss].min()), s0=float(u[-1]))
+                zmp_margin_ss_m=float(margin[ss].min()), s0=float(u[-1]), rocker_c=float(u[-2]),
+                heel_strike_foot_pitch_deg=float(np.degrees(beta0)), max_ankle_rate=float(np.abs(rate).max()),
+                max_knee_departure_deg=float(np.degrees(np.abs(dev[:, 1]).max())),
+                u=[float(x) for x in u])
     return motion.WalkSolution(pf, offset, info)
 
 

@@ -277,16 +277,18 @@ def _periodic(knots_x, values, period):
 
 
 def walk_angles(model, phase, pitch_fn, ankle_fn, arm_swing=0.3, elbow=0.35, base=None):
-    """qpos (k, nq) at the gait phases ``phase`` (left-leg phase, k values) with root x = z = 0."""
+    """qpos (k, nq) at the gait phases ``phase`` (left-leg phase, k values) with root x = z = 0. ``ankle_fn(leg
+    phase)`` gives the ankle offset (rad, (k,)) from the gait table, or the ankle and knee offsets ((k, 2))."""
     sp = gait_splines()
     q = np.tile(body.keyframe_qpos(model, "walk_start") if base is None else base, (len(phase), 1))
     hip_mean = np.radians(10.0)
     hip_half = np.radians(20.0)
     for side, shift in (("left", 0.0), ("right", 0.5)):
         ph = (phase + shift) % 1.0
+        off = np.asarray(ankle_fn(ph))  # (k,) ankle offset, or (k, 2): ankle and knee offsets (rad)
         q[:, _joint_adr(model, f"{side}_hip")] = sp["hip"](ph)
-        q[:, _joint_adr(model, f"{side}_knee")] = sp["knee"](ph)
-        q[:, _joint_adr(model, f"{side}_ankle")] = sp["ankle"](ph) + ankle_fn(ph)
+        q[:, _joint_adr(model, f"{side}_knee")] = sp["knee"](ph) + (off[:, 1] if off.ndim == 2 else 0.0)
+        q[:, _joint_adr(model, f"{side}_ankle")] = sp["ankle"](ph) + (off[:, 0] if off.ndim == 2 else off)
         other = (phase + 0.5 - shift) % 1.0  # the arm swings with the opposite leg's hip
         q[:, _joint_adr(model, f"{side}_shoulder")] = arm_swing * (sp["hip"](other) - hip_mean) / hip_half
         q[:, _joint_adr(model, f"{side}_elbow")] = elbow

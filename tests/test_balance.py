@@ -113,3 +113,41 @@ def test_feedback_law(model):
             assert lengths[row, i] - ref.lengths[row, i] == pytest.approx(-0.5 * e * share[k, s] * arms[row, i],
                                                                           rel=1e-9)
     assert share[k].sum() == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def plan_corners(model):
+    """The default walk's plan (the shipped solve) on a fine grid of the first half cycle: phases, qpos, corners."""
+    sol = balance.planned_walk(model, 1.8)
+    kin = balance._Kin(model, 0.3, 0.35)
+    ph = np.arange(2400) / 4800  # [0, 0.5): left heel strike to right heel strike
+    q = motion.walk_angles(model, ph, sol.pitch, sol.ankle_offset, 0.3, 0.35)
+    return sol, kin, ph, q, kin.corners(q)
+
+
+def test_planned_walk_keeps_its_contacts(model, plan_corners):
+    """In double support the leading heel and the trailing toe stay a step apart on one level (0.5 / 1 mm: the
+    closure is exact at the solver's samples, the shipped spline interpolates between them) and the leading toe never
+    dips below its heel (the heel rocker; the former plan let it 16 mm through the floor); in single support the
+    stance sole is flat and the swing foot above it; the ankles inside their joint range."""
+    sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
+    ff = motion.FOOT_FLAT
+    ds, ss = ph < ff - 1e-3, (ph > ff + 1e-3) & (ph < 0.49)
+    np.testing.assert_allclose(lh[ds, 0] - rt[ds, 0], sol.info["s0"], atol=5e-4)
+    np.testing.assert_allclose(lh[ds, 1], rt[ds, 1], atol=1e-3)
+    assert (lt[ds, 1] - lh[ds, 1]).min() > -1e-4
+    assert np.abs(lt[ss, 1] - lh[ss, 1]).max() < 1e-4
+    assert (np.minimum(rh[ss, 1], rt[ss, 1]) - lh[ss, 1]).min() > -1e-4
+    lo, hi = model.jnt_range[model.joint("left_ankle").id]
+    for side in ("left", "right"):
+        a = q[:, kin.adr[side, "ankle"]]
+        assert lo < a.min() and a.max() < hi
+
+
+@pytest.mark.xfail(reason="known: the plan has no residual at the heel-strike event itself; the swing heel reaches "
+                   "the floor 1.3 % of the cycle early and the plan takes it 6 mm below the stance sole", strict=True)
+def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
+    """The swing heel stays above the stance sole until the heel strike at 50 %."""
+    sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
+    late = ph > 0.49
+    assert (rh[late, 1] - lh[late, 1]).min() > -5e-4
