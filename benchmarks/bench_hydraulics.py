@@ -2,16 +2,29 @@
 
 Prints the real-time factor (simulated s per wall s) of the production integrator (ROS34PW2 with the block Jacobian
 at 250 us) and of RK4 at its converged 31.25 us for both fidelity levels, the cost of one right-hand-side evaluation
-and of one Jacobian refresh, and RK-Merson for reference. Ratios are measured in the same run.
-Usage: .venv/bin/python benchmarks/bench_hydraulics.py [--json]
+(in a compiled loop, as the integrators' stages call it, and called from Python) and of one Jacobian refresh, and
+RK-Merson for reference. Ratios are measured in the same run.
+
+``--against DIR`` compares this tree with another checkout DIR of the repository (for example a ``git worktree`` of
+an earlier commit): ``--rounds`` alternating pairs of processes, each running ``--quick`` (ROS34PW2 full level, the
+right-hand side, the Jacobian refresh) with ``exo_mj`` imported from its tree; medians per tree and the median of
+the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time, since on
+a loaded machine the CPU time of the process is the steadier figure. Each tree compiles once into its own
+subdirectory of the numba cache (the cache is keyed by the kernel sources).
+Usage: .venv/bin/python benchmarks/bench_hydraulics.py [--json] [--quick] [--against DIR [--rounds N]]
 """
 
 import argparse
 import json
 import math
+import os
+import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
+from numba import njit
 
 from exo_mj.hydraulics import model as M
 from exo_mj.hydraulics.equilibrium import solve_equilibrium
@@ -31,14 +44,89 @@ def system(fidelity):
     return hs
 
 
-def rtf(step, seconds=1.0, dt=1e-3, repeats=3):
+def rtf(step, seconds=1.0, dt=1e-3, repeats=3, clock=time.perf_counter):
     best = 0.0
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(int(seconds / dt)):
             step(dt)
-        best = max(best, seconds / (time.perf_counter() - t0))
+        best = max(best, seconds / (clock() - t0))
     return best
+
+
+@njit(cache=False)  # not cached: the kernel it calls depends on the tree exo_mj is imported from (--against)
+def _rhs_loop(n, t, y, G, S, D, U, A, dydt, O, OG):
+    """n stage evaluations (no outputs) as the integrators make them: rhs_lanes on a packed lane block where the
+    tree has it, else rhs_core."""
+    if HAS_LANES:
+        X = np.empty(M.lane_block_size(D.shape[0]))
+        M.pack_lanes(D, U, X)
+        for _ in range(n):
+            M.rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, False, X)
+    else:
+        for _ in range(n):
+            M.rhs_core(t, y, G, S, D, U, A, dydt, O, OG, False)
+    return dydt[0]
+
+
+HAS_LANES = hasattr(M, "rhs_lanes")
+
+
+def per_call_us(f, n, clock, repeats=5):
+    """Median over repeats of the time of f(n) / n, in us."""
+    times = []
+    for _ in range(repeats):
+        t0 = clock()
+        f(n)
+        times.append((clock() - t0) / n * 1e6)
+    return statistics.median(times)
+
+
+def quick(substep):
+    """The figures compared by --against: ROS34PW2 at the full level (real-time factor by wall and CPU clock),
+    one stage right-hand side in a compiled loop and one called from Python, one Jacobian refresh (us, CPU)."""
+    out = {}
+    hs = system("full")
+    hs.step_rosw(1e-3, substep)
+    out["full_rosw_realtime_factor"] = rtf(lambda dt: hs.step_rosw(dt, substep))
+    out["full_rosw_realtime_factor_cpu"] = rtf(lambda dt: hs.step_rosw(dt, substep), clock=time.thread_time)
+    for _ in range(100):  # a state inside the motion, not the start
+        hs.step_rosw(1e-3, substep)
+    y, d, O, OG = hs.y.copy(), np.zeros(hs.nstate), np.zeros((10, M.NO)), np.zeros(M.NOG)
+    args = (hs.t, y, hs.G, hs.S, hs.D, hs.U, hs.A, d, O, OG)
+    _rhs_loop(10, *args)
+    out["rhs_stage_us_cpu"] = per_call_us(lambda n: _rhs_loop(n, *args), 20000, time.thread_time)
+    out["rhs_stage_us"] = per_call_us(lambda n: _rhs_loop(n, *args), 20000, time.perf_counter)
+
+    def from_python(n):
+        for _ in range(n):
+            M.rhs(hs.t, y, hs.G, hs.S, hs.D, hs.U, hs.A, d, O, OG)
+    out["rhs_call_from_python_us_cpu"] = per_call_us(from_python, 5000, time.thread_time)
+    out["jacobian_refresh_us_cpu"] = per_call_us(lambda n: [hs.refresh_jacobian(substep) for _ in range(n)], 500,
+                                                 time.thread_time)
+    return out
+
+
+def against(other, rounds, substep):
+    """Alternating --quick processes of this tree and of the tree ``other``; medians and per-round ratios."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    runs = {"this": [], "other": []}
+    for r in range(rounds):
+        for tag, tree in (("other", other), ("this", here)) if r % 2 == 0 else (("this", here), ("other", other)):
+            env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
+            cmd = [sys.executable, os.path.abspath(__file__), "--quick", "--json", "--substep", str(substep)]
+            res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+            runs[tag].append(json.loads(res.stdout))
+    keys = runs["this"][0].keys()
+    out = {"this_tree": here, "other_tree": os.path.abspath(other), "rounds": rounds}
+    for k in keys:
+        a = [x[k] for x in runs["this"]]
+        b = [x[k] for x in runs["other"]]
+        speed = (lambda p, q: p / q) if "realtime" in k else (lambda p, q: q / p)  # > 1: this tree faster
+        out[k] = {"this": statistics.median(a), "other": statistics.median(b),
+                  "speedup_median_per_round": statistics.median(speed(p, q) for p, q in zip(a, b)),
+                  "this_all": a, "other_all": b}
+    return out
 
 
 def main():
@@ -46,7 +134,14 @@ def main():
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--substep", type=float, default=2.5e-4, help="ROS34PW2 sub-step, s (scenario default)")
     ap.add_argument("--rk4-substep", type=float, default=3.125e-5, help="RK4 sub-step, s")
+    ap.add_argument("--quick", action="store_true", help="only the figures --against compares")
+    ap.add_argument("--against", metavar="DIR", help="compare with the checkout DIR (alternating processes)")
+    ap.add_argument("--rounds", type=int, default=5, help="--against: pairs of processes")
     args = ap.parse_args()
+    if args.against or args.quick:
+        out = against(args.against, args.rounds, args.substep) if args.against else quick(args.substep)
+        print(json.dumps(out, indent=1))
+        return
     out = {"rosw_substep_s": args.substep, "rk4_substep_s": args.rk4_substep}
     for fid in ("full", "reduced"):
         hs = system(fid)
@@ -63,7 +158,13 @@ def main():
         M.rhs(0.0, y, hs.G, hs.S, hs.D, hs.U, hs.A, d, O, OG)
     out["rhs_call_from_python_us"] = (time.perf_counter() - t0) / n * 1e6
     steps = out["full_rk4_realtime_factor"]
-    out["rhs_inside_compiled_loop_us"] = 1e6 / (steps * 4 / args.rk4_substep)
+    out["rhs_inside_compiled_loop_us"] = 1e6 / (steps * 4 / args.rk4_substep)  # RK4's, outputs and its loop included
+    for _ in range(100):
+        hs.step_rosw(1e-3, args.substep)
+    y = hs.y.copy()
+    stage = (hs.t, y, hs.G, hs.S, hs.D, hs.U, hs.A, d, O, OG)
+    _rhs_loop(10, *stage)
+    out["rhs_stage_us"] = per_call_us(lambda k: _rhs_loop(k, *stage), 20000, time.perf_counter)
     n = 2000
     t0 = time.perf_counter()
     for _ in range(n):

@@ -1,22 +1,32 @@
 """The components of the hydraulic network as small compiled functions, composed by :func:`exo_mj.hydraulics.model.rhs`.
 
 One function per component of the paper (Borovin, Kostyuk, Seet 2004; equation numbers as there). A drive's
-component reads its parameters and inputs from the drive's *lane* of the lane block X (below) into named locals and
-returns its rates and port quantities; the composing function writes them into dy/dt and the outputs. The pump's
-components read the global vectors G and S (see :mod:`exo_mj.hydraulics.layout`). All are ``inline="always"``:
-numba splices them into the caller before type inference, so they compile with the caller's flags (``rhs_lanes``'s
-fastmath and numpy error model; a component's own flags would be ignored) and cost no call.
+component takes its states and port quantities and its parameters as one tuple, read from the drive's *lane* of
+the lane block X (below) by the reader next to it (``*_par(X, j)``), and returns its rates and port quantities;
+the composing function writes them into dy/dt and the outputs. The pump's components read the global vectors G
+and S (see :mod:`exo_mj.hydraulics.layout`). All are ``inline="always"``: numba splices them into the caller before
+type inference, so they compile with the caller's flags (``rhs_lanes``'s fastmath and numpy error model; a
+component's own flags would be ignored) and cost no call.
 
 The lane block (why: SIMD across the drives). The right-hand side runs the drive equations as one loop over the
-drives that the compiler vectorises, 4 drives per AVX2 instruction (~60 % of the work of an evaluation is square
-roots and divisions). That needs every quantity of a drive at a fixed distance from the same quantity of the next
-drive, and distances the compiler can see: X is one flat float64 array of rows of W lanes, row k of block b
-starting at X[(b NROW + k) W], drive i in lane i mod W of block i // W. Its rows are the drive parameters (row
-D_* = the column of D), the drive inputs (row R_U + U_*), the drive states (R_Y + I_, PHI, ...), the rates
-(R_F + ...) and the intermediate quantities the outputs and the make-up valves need (R_ZREF ...). A component
-gets the flat index j of its lane in row 0 and reads row k at X[j + W k]. :func:`pack_lanes` writes D and U
-into their rows (once per integrator call: they do not change within one); the unused lanes of the last group of
-4 are copies of the block's first drive (computed, never read).
+drives that the compiler vectorises, 4 drives per AVX2 instruction (most of the work of an evaluation is square
+roots and divisions: 22 and 20 per drive). That needs every quantity of a drive at a fixed distance from the same
+quantity of the next drive, and distances the compiler can see: X is one flat float64 array of rows of W lanes,
+row k of block b starting at X[(b NROW + k) W], drive i in lane i mod W of block i // W. Its rows are the drive
+parameters (row D_* = the column of D), the drive inputs (row R_U + U_*), the drive states (R_Y + I_, PHI, ...),
+the rates (R_F + ...) and the intermediate quantities the outputs and the make-up valves need (R_ZREF ...); the
+lane with flat index j (in row 0) has row k at X[j + W k]. :func:`pack_lanes` writes D and U into their rows (once
+per integrator call: they do not change within one); the unused lanes of the last group of 4 are copies of the
+block's first drive (computed, never read).
+
+Why the readers: numba counts the references to an array passed into an inlined function and prunes the count only
+where it stays within one basic block; a reader has no branch or call, so it does, and the components (which
+branch: end stops, cavitation floors) see no array. A lane loop that keeps a reference count (a call into the
+runtime) is not vectorised. Likewise every square root's argument must be visibly non-negative (else numba's
+``sqrt`` stays a library call) and a branch must not make a memory read conditional.
+
+Results agree with the scalar right-hand side before the lane block to round-off (the compiler orders the
+operations of the vector loop differently under ``reassoc``): the golden traces pass unchanged.
 
 Units: SI (A, V, rad, m, m/s, Pa, m^3/s, N, kg, s); pressures gauge.
 """

@@ -89,9 +89,10 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
 
     Per block of W drives: (1) a scalar pass copies the drive states into their rows and computes the amplifier
     reference and the external load (the trigonometry); (2) one loop over the lanes evaluates every drive
-    equation, vectorised by the compiler (no calls, branches as selects; the numpy error model drops the
-    division-by-zero checks that would cut it into blocks); (3) a scalar pass adds the make-up valves, writes dydt
-    and the outputs and sums the supply flow. Then the rod accelerations and the pump.
+    equation, vectorised by the compiler (no runtime calls, branches as selects, the parameters through the
+    components' readers; the numpy error model drops the division-by-zero checks that would cut it into blocks);
+    (3) a scalar pass adds the make-up valves, writes dydt and the outputs and sums the supply flow in drive order.
+    Then the rod accelerations and the pump. The direct-drive valve's loop stays scalar (its component is a call).
     """
     n = D.shape[0]
     beta = G[G_BETA]

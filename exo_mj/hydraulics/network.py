@@ -385,11 +385,7 @@ class HydraulicSystem:
         """True if a make-up valve opened or closed since the last call. An open valve is a stiff path (its
         flow gain over the chamber's capacitance, ~1e6 1/s) that W must contain, and one that closed must leave it:
         the W-method keeps its stability only with a W close to the present Jacobian."""
-        now = self.y[self._mk_idx] < self._mk_open_below
-        if np.array_equal(now, self._mk_open):
-            return False
-        self._mk_open = now
-        return True
+        return rosw.makeup_switched(self.y, self._mk_idx, self._mk_open, self._mk_open_below)
 
     def refresh_jacobian(self, h):
         """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
