@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import DRIVE_PRESSURES, G_PCAV, NDRV, NO, NOG, NPUMP, PS, PUY
-from exo_mj.hydraulics.model import FASTMATH, rhs
+from exo_mj.hydraulics.model import FASTMATH, lane_block_size, pack_lanes, rhs_lanes
 
 
 @njit(cache=True)
@@ -92,20 +92,22 @@ def advance_rk4(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d,
     avg_g[:] = 0.0
     total = h * nsub
     pcav = G[G_PCAV]
+    X = np.empty(lane_block_size(n))  # D and U in the lane block of model.rhs_lanes, once per call
+    pack_lanes(D, U, X)
     for s in range(nsub):
-        rhs(t, y, G, S, D, U, A, k1, O, OG)
+        rhs_lanes(t, y, G, S, D, U, A, k1, O, OG, True, X)
         accumulate(h / 6.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + 0.5 * h * k1[k]
-        rhs(t + 0.5 * h, yt, G, S, D, U, A, k2, O, OG)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k2, O, OG, True, X)
         accumulate(h / 3.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + 0.5 * h * k2[k]
-        rhs(t + 0.5 * h, yt, G, S, D, U, A, k3, O, OG)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k3, O, OG, True, X)
         accumulate(h / 3.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + h * k3[k]
-        rhs(t + h, yt, G, S, D, U, A, k4, O, OG)
+        rhs_lanes(t + h, yt, G, S, D, U, A, k4, O, OG, True, X)
         accumulate(h / 6.0, O, OG, avg, avg_g)
         for k in range(ns):
             y[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
@@ -140,6 +142,8 @@ def advance_merson(t, y, t_end, h, hmax, rtol, atol, G, S, D, U, A, work, O, OG,
     pcav = G[G_PCAV]
     O1 = np.empty_like(O)  # allocated once per call, not per step
     OG1 = np.empty_like(OG)
+    X = np.empty(lane_block_size(n))  # D and U in the lane block of model.rhs_lanes, once per call
+    pack_lanes(D, U, X)
     while t < t_end - 1e-15 * max(1.0, abs(t_end)):
         if h > hmax:
             h = hmax
@@ -147,19 +151,19 @@ def advance_merson(t, y, t_end, h, hmax, rtol, atol, G, S, D, U, A, work, O, OG,
         if t + h >= t_end:
             h = t_end - t
             last = True
-        rhs(t, y, G, S, D, U, A, k1, O1, OG1)
+        rhs_lanes(t, y, G, S, D, U, A, k1, O1, OG1, True, X)
         for k in range(ns):
             yt[k] = y[k] + h / 3.0 * k1[k]
-        rhs(t + h / 3.0, yt, G, S, D, U, A, k2, O, OG)
+        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k2, O, OG, True, X)
         for k in range(ns):
             yt[k] = y[k] + h / 6.0 * (k1[k] + k2[k])
-        rhs(t + h / 3.0, yt, G, S, D, U, A, k3, O, OG)
+        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k3, O, OG, True, X)
         for k in range(ns):
             yt[k] = y[k] + h / 8.0 * (k1[k] + 3.0 * k3[k])
-        rhs(t + 0.5 * h, yt, G, S, D, U, A, k4, O4, OG4)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k4, O4, OG4, True, X)
         for k in range(ns):
             yt[k] = y[k] + h / 2.0 * (k1[k] - 3.0 * k3[k] + 4.0 * k4[k])
-        rhs(t + h, yt, G, S, D, U, A, k5, O, OG)
+        rhs_lanes(t + h, yt, G, S, D, U, A, k5, O, OG, True, X)
         stats[2] += 5
         err = 0.0
         for k in range(ns):
