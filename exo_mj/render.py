@@ -172,6 +172,9 @@ def _worker_start(run_dir, look):
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the parent, which stops the pool
+    # the pool is the parallelism: one rasteriser thread per worker (Mesa's llvmpipe starts one per core in every
+    # context otherwise, and the workers' threads then compete; read when the context is made, below)
+    os.environ.setdefault("LP_NUM_THREADS", "1")
     run = load_run(run_dir)
     _WORKER["painter"] = _Painter(_load_model(run), run, **look)
 
