@@ -14,8 +14,9 @@ To add a valve type:
    ``pack(params, row)`` for its parameters (a dataclass in :mod:`exo_mj.hydraulics.params` with unit, range and
    source per field, added to ``HydraulicParams`` and ``params.SECTIONS``); and its ``steady_gain(params)``;
 2. one line in :data:`VALVE_TYPES` below with the next free code;
-3. one dispatch branch in :func:`exo_mj.hydraulics.model.rhs_core` (``elif valve == <code>.0:`` inside its
-   ``if no_pilot:`` block) calling the component. This line cannot be avoided: numba compiles the right-hand side
+3. one dispatch branch in :func:`exo_mj.hydraulics.model.rhs_lanes` (``elif valve == <code>.0:`` inside its
+   ``if no_pilot:`` block, a loop over the block's drives as the direct-drive one) calling the component. This line
+   cannot be avoided: numba compiles the right-hand side
    as one function, so the component must be named there (a table of compiled functions is not callable from a
    compiled loop without a first-class function type and its overhead per evaluation).
 
@@ -41,7 +42,7 @@ class ValveType:
 
     Attributes:
         name: the scenario's ``hydraulics.valve_type`` value.
-        code: the value of ``G[G_VALVE]`` that selects its branch in ``model.rhs_core``.
+        code: the value of ``G[G_VALVE]`` that selects its branch in ``model.rhs_lanes``.
         frozen: drive states (layout constants, relative to the drive block) that it does not use.
         has_pilot: True if it has a pilot stage (pilot flow, pilot chambers, the reduced fidelity level).
         pack: (params, row) -> None, writes its parameters into ``row[D_VT:]`` (None: it has none there).
