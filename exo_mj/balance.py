@@ -293,6 +293,10 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         r = []
         # heel strike: the trailing foot still flat (its heel down) and its knee the table's when the heel lands
         r.append([300 * (rh[0, 1] - rt[0, 1]), 30 * kdev0])
+        # ... and the swing heel of the single support's end is where the double support puts it: on the floor,
+        # s0 ahead of the stance toe (no early landing, no jump at the event)
+        elh, elt, erh, _ = kin.corners(half_cycle(u, np.array([0.5 - 1e-9]))[0])
+        r.append([300 * (erh[0, 1] - elh[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - u[-1])])
         # the leading foot lands toe up (at least 5 deg), trailing heel above its toe in double support
         r.append([100 * min(-beta0 - np.radians(5.0), 0.0)])
         r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))

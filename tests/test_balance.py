@@ -144,8 +144,9 @@ def test_planned_walk_keeps_its_contacts(model, plan_corners):
         assert lo < a.min() and a.max() < hi
 
 
-@pytest.mark.xfail(reason="known: the plan has no residual at the heel-strike event itself; the swing heel reaches "
-                   "the floor 1.3 % of the cycle early and the plan takes it 6 mm below the stance sole", strict=True)
+@pytest.mark.xfail(reason="known: the heel-strike residual is not met at the solver's evaluation limit; the swing "
+                   "heel reaches the floor 0.8 % of the cycle early and the plan takes it 6.7 mm below the stance "
+                   "sole", strict=True)
 def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
     """The swing heel stays above the stance sole until the heel strike at 50 %."""
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
