@@ -218,6 +218,15 @@ def memo(kind, key, make):
     return copy.deepcopy(_memo[k])
 
 
+def _plans_digest():
+    """Digest of what a gait's reference can read besides its own file: the walk planner (exo_mj/balance.py, whose
+    solve cache is keyed by its code) and the shipped plans (models/solves/, read for their very key, so replacing
+    a file without a code edit would otherwise leave a stale reference in the cache)."""
+    from exo_mj import balance
+
+    return _bytes_digest(balance.__file__, *sorted(balance.SHIPPED.glob("*.npz")))
+
+
 def _bytes_digest(*paths):
     h = hashlib.sha256()
     for p in paths:
@@ -289,7 +298,8 @@ def reference(model, gait_name, motion, dt, duration, gait):
     """``gait(model, motion, dt, duration)`` (a body gait of :data:`exo_mj.motion.GAITS`: the reference sampled at
     every body step, s and m) through the disk cache and :func:`memo`: the very arrays of the fresh computation.
     Keyed by :func:`kinematic_digest`, the gait's name, ``repr(motion)`` (the scenario's [motion] section, exact
-    floats), dt, duration, the solver code and the gait's own source file. A result that is not a plain
+    floats), dt, duration, the solver code, the gait's own source file and :func:`_plans_digest` (the planner and
+    the shipped plans). A result that is not a plain
     :class:`exo_mj.motion.Reference` of arrays and text is returned uncached."""
     from exo_mj.motion import Reference
 
@@ -300,7 +310,7 @@ def reference(model, gait_name, motion, dt, duration, gait):
         return fresh()
     src = inspect.getsourcefile(gait) or ""
     inputs = {"model": kinematic_digest(model), "gait": gait_name, "motion": repr(motion), "dt": dt,
-              "duration": duration, "gait_code": _bytes_digest(src)}
+              "duration": duration, "gait_code": _bytes_digest(src), "plans": _plans_digest()}
 
     def solve():
         ref = fresh()

@@ -158,6 +158,20 @@ def test_walk_solve_cache_is_bit_identical(tmp_path):
                                                  **args})
 
 
+def test_reference_key_follows_the_planner_and_the_shipped_plans(tmp_path, monkeypatch):
+    """A sampled reference is keyed by what its gait reads: replacing a shipped plan (or the planner) without a code
+    edit of the gait's own file must not reuse the reference of the former plan."""
+    from exo_mj import balance, solve_cache
+
+    monkeypatch.setattr(balance, "SHIPPED", tmp_path)
+    plan = tmp_path / "walk_zmp-0123.npz"
+    plan.write_bytes(b"plan one")
+    one = solve_cache._plans_digest()
+    assert solve_cache._plans_digest() == one
+    plan.write_bytes(b"plan two")
+    assert solve_cache._plans_digest() != one
+
+
 @pytest.mark.slow
 def test_sampled_reference_cache_and_warm_state_are_bit_identical(tmp_path):
     """A body gait's sampled reference read back from the disk cache, or from a warm worker's memory, is the
