@@ -25,6 +25,7 @@ CORES = len(os.sched_getaffinity(0))
 #: the default video of a run (>= 30 frames per core) renders with one worker per core: the "workers" case
 CASES = {"one_process": dict(workers=1, shadows=False), "workers": dict(workers=CORES, shadows=False),
          "workers_no_antialiasing": dict(workers=CORES, shadows=False, samples=0),
+         "one_process_no_antialiasing": dict(workers=1, shadows=False, samples=0),
          "shadows_one_process": dict(workers=1, shadows=True)}
 
 
@@ -66,7 +67,9 @@ def main():
            "speedup_workers_over_one_process": statistics.median(
                w / o for w, o in zip(fps["workers"], fps["one_process"])),
            "speedup_workers_no_antialiasing_over_one_process": statistics.median(
-               w / o for w, o in zip(fps["workers_no_antialiasing"], fps["one_process"]))}
+               w / o for w, o in zip(fps["workers_no_antialiasing"], fps["one_process"])),
+           "speedup_no_antialiasing_one_process": statistics.median(
+               w / o for w, o in zip(fps["one_process_no_antialiasing"], fps["one_process"]))}
     if "shadows_one_process" in fps:
         out["slowdown_shadows"] = statistics.median(o / s for o, s in zip(fps["one_process"],
                                                                            fps["shadows_one_process"]))

@@ -233,8 +233,8 @@ def build_parser():
     s.add_argument("--height", type=int, default=720)
     s.add_argument("--fps", type=int, default=30)
     s.add_argument("--shadows", action="store_true", help="shadows and floor reflection (about 4x slower)")
-    s.add_argument("--workers", type=int, default=None,
-                   help="processes that render frames (default: one per core, at most one per 30 frames)")
+    s.add_argument("--workers", type=int, default=1,
+                   help="processes that render frames (default 1: software OpenGL already uses every core)")
     s.add_argument("--samples", type=int, default=4,
                    help="anti-aliasing samples per pixel (default 4; 0 is faster with software OpenGL, jagged)")
     s.set_defaults(func=_cmd_render)

@@ -42,7 +42,7 @@ MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full
 
 
 def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,
-               shadows=False, workers=None, samples=4):
+               shadows=False, workers=1, samples=4):
     """Render a saved run to an MP4 video.
 
     Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
@@ -64,8 +64,10 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
             4). With software OpenGL the multisampled image costs most of a frame's time: 0 draws frames 1.5-2.5x
             faster, with jagged edges (benchmarks/README.md).
         workers: processes that render frames (each its own OpenGL context; this process encodes them in order).
-            None: one per available core, at most one per ``FRAMES_PER_WORKER`` frames (a worker's start, ~2 s of
-            imports and set-up, pays only over that many frames); 1: render here, no process started.
+            1 (the default): render here, no process started. With software OpenGL (Mesa's llvmpipe) one process
+            already rasterises on every core, and a pool of processes was slower (0.90x with 2 workers on 2 cores,
+            benchmarks/README.md); a pool may pay where a frame's work is single-threaded. None: one per core, at
+            most one per ``FRAMES_PER_WORKER`` frames.
 
     Returns:
         Path of the written video. It appears only when complete (temp file + os.replace).

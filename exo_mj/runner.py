@@ -54,13 +54,13 @@ def _publish(tmp, out):
         os.replace(tmp, out)
 
 
-def run_scenario(sc, out, force=False, video=None, progress=True, plots=True, render_workers=None):
+def run_scenario(sc, out, force=False, video=None, progress=True, plots=True, render_workers=1):
     """Run a resolved :class:`~exo_mj.scenario.Scenario` into the directory ``out``.
 
     video: render the video (None: the scenario's ``video.enabled``). progress: show progress bars. plots: write
     the PNG plots (a study's runs skip them, ~15 s per run; ``exo-mj plot RUN_DIR`` writes them later).
-    render_workers: processes that render the video's frames (:func:`exo_mj.render.render_run`; None: one per core;
-    a study's worker renders in its own process).
+    render_workers: processes that render the video's frames (:func:`exo_mj.render.render_run`: 1, this process, the
+    fastest with software OpenGL; None: one per core).
     Returns (summary, out path, exit code): 0 ok, 1 diverged, 130 interrupted.
     """
     out = Path(out)
