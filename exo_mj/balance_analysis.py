@@ -95,6 +95,8 @@ def _ground_reactions_compiled(model, t, qpos, forces, balance):
     applied = np.zeros((n, 0)) if balance is None else np.asarray(balance, float)
     n_con, geom, efc, x, force, anchor = contact_kernels.replay(
         model, qpos, qvel, forces, applied, root_dofs if balance is not None else [], model.joint("root_pitch").id)
+    k = max(int(n_con.max()), 1) if n else 1  # the columns any sample uses (of MAX_CONTACTS)
+    geom, efc, x, force = geom[:, :k], efc[:, :k], x[:, :k], force[:, :k]
     body_of = np.asarray(model.geom_bodyid)
     foot_of = np.full(model.nbody, -1)
     foot_of[_foot_bodies(model)] = np.arange(2)

@@ -33,7 +33,9 @@ def test_compiled_replay_equals_the_python_twin(model, with_spring):
     assert mjc.unavailable() == "", mjc.unavailable()  # the C path must run here: else this test checks nothing
     t, q, forces, spring = _motion(model)
     bal = spring if with_spring else None
-    fast = balance_analysis.ground_reactions(model, t, q, forces, bal, compiled=True)
+    # the compiled path itself: ground_reactions(compiled=True) would fall back to the twin on a layout error, and
+    # this comparison would then pass without checking anything
+    fast = balance_analysis._ground_reactions_compiled(model, t, q, forces, bal)
     slow = balance_analysis.ground_reactions(model, t, q, forces, bal, compiled=False)
     on = fast.foot[:, :, 1] > 1.0
     assert on.all(axis=1).any() and (~on).any() and np.isnan(fast.cop_x).any()  # both feet, one foot, none

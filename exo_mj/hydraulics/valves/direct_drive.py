@@ -50,10 +50,10 @@ def steady_gain(params):
 def direct_drive_valve(i_d, cur, xs, vs, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, d):
     """Rates of the direct-drive valve: (dI/dt (A/s), dv_s/dt (m/s^2)); see the module docstring.
 
-    Compiled on its own and called from ``model.rhs_core`` (not ``inline="always"`` like the components): spliced
-    in, its code changes how LLVM compiles the shared code of the nozzle-flapper branch, by the last bit of the
-    armature rate, and the default valve's results must stay bit-identical (checked against the code before this
-    valve type, on random states and by tests/test_golden.py). The call costs a few ns per drive and evaluation.
+    Compiled on its own and called per drive from ``model._drive_direct`` (the direct-drive branch of
+    ``model.rhs_lanes``), not ``inline="always"`` like the components: kept out of the shared drive loop, it leaves
+    the nozzle-flapper branch's code as it is compiled without this valve type. The call costs a few ns per drive
+    and evaluation.
 
     i_d: the amplifier's demand (A); cur: force-motor coil current (A); xs, vs: spool position (m) and velocity;
     o_*, r_*: openings (m) and regularised pressure drops (Pa) of the metering edges (from metering_edges); d: the
