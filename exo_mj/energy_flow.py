@@ -4,10 +4,10 @@ Sankey diagram (``plots/energy_flow.png``).
 The ledger (``summary.json: energy_ledger_J``, closed to round-off by the integrators) splits the pump's hydraulic
 energy into useful work on the rods (the positive part: rods driving their loads), throttling at the four
 metering edges of each valve (meter-in P->A, P->B; meter-out A->T, B->T), the pilot stages, leakage, the make-up
-check valves that feed chambers from the return line, the relief valve, the pump regulator, an external test-bench
-flow and the change of compression energy. Where the load does work on the rods (a body being lowered, a load
-pushing a retreating rod: the negative part of the rod power), that work is an inflow beside the pump's; it too is
-throttled.
+check valves that feed chambers from the return line, the cylinder-port relief valves that vent chambers into it,
+the relief valve, the pump regulator, an external test-bench flow and the change of compression energy. Where the
+load does work on the rods (a body being lowered, a load pushing a retreating rod: the negative part of the rod
+power), that work is an inflow beside the pump's; it too is throttled.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ OUTFLOWS = {
     "pilot": ("pilot stages", ("pilot_loss",)),
     "leakage": ("leakage", ("leakage_loss",)),
     "makeup": ("make-up check valves", ("makeup_loss",)),
+    "port_relief": ("cylinder-port relief valves", ("port_relief_loss",)),
     "relief": ("relief valve", ("relief_loss",)),
     "regulator": ("pump regulator", ("regulator_loss",)),
     "compression": ("compression storage", ("compression_storage",)),

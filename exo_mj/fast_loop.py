@@ -43,7 +43,8 @@ _mj_checkAcc = mjc.external("mj_checkAcc")
 # integer state / settings (iv) and float state / settings (fv) of run_chunk
 (I_STEPS, I_CLIPS, I_HAVE_PREV, I_JREF, I_STEP, I_NTOTAL, I_EVERY, I_RECK, I_BAD, I_COUPLE, I_INTERVAL, I_INTEG,
  I_NSUB, I_LAW, I_AHEAD, I_REFLAST, I_STAGE_VEL, I_LAWSTEPS, I_FB, I_NV, I_MKUP, NI) = range(22)
-(F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, NF) = range(12)
+(F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, F_PRABOVE,
+ NF) = range(13)
 # return codes
 OK, HYD_DIVERGED, BODY_NONFINITE, OUT_OF_BOUNDS, LAYOUT_ERROR = range(5)
 
@@ -136,17 +137,18 @@ def _mobility(adr, mjv, efc, sa, iv, fv):
 
 
 @njit(cache=True)
-def _makeup_switched(y, mk_idx, mk_open, below):
-    """HydraulicSystem._makeup_switched: True if a make-up check valve opened or closed since the last call (the
-    open set mk_open (2 n,) bool is updated in place)."""
+def _makeup_switched(y, mk_idx, mk_open, below, above):
+    """HydraulicSystem._makeup_switched: True if a make-up check valve (chamber below ``below``) or a port relief
+    valve (above ``above``) opened or closed since the last call (the open set mk_open (2 n,) bool is updated in
+    place)."""
     changed = False
     for j in range(mk_idx.size):
-        now = y[mk_idx[j]] < below
+        now = y[mk_idx[j]] < below or y[mk_idx[j]] > above
         if now != mk_open[j]:
             changed = True
     if changed:
         for j in range(mk_idx.size):
-            mk_open[j] = y[mk_idx[j]] < below
+            mk_open[j] = y[mk_idx[j]] < below or y[mk_idx[j]] > above
     return changed
 
 
@@ -158,7 +160,7 @@ def _hydraulics(ha, iv, fv):
     h = fv[F_H]
     nsub = iv[I_NSUB]
     if iv[I_INTEG] == 0:
-        if iv[I_MKUP] != 0 and _makeup_switched(y, mk_idx, mk_open, fv[F_MKBELOW]):
+        if iv[I_MKUP] != 0 and _makeup_switched(y, mk_idx, mk_open, fv[F_MKBELOW], fv[F_PRABOVE]):
             fv[F_JACT] = -np.inf  # refresh now (an open valve is a stiff path W must contain)
         if fv[F_ROSWH] != h or abs(fv[F_HT] - fv[F_JACT]) >= fv[F_JREFRESH] * (1.0 - 1e-9):
             block_jacobian(fv[F_HT], y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
@@ -406,6 +408,7 @@ class FastStepper:
         iv[I_NV] = nv
         iv[I_MKUP] = 0 if hs._mk_open_below is None else 1
         fv[F_MKBELOW] = 0.0 if hs._mk_open_below is None else hs._mk_open_below
+        fv[F_PRABOVE] = hs._pr_open_above
         from exo_mj.coupling import FD_FORCE
 
         fv[F_PROBE] = FD_FORCE

@@ -40,7 +40,7 @@ from exo_mj.hydraulics.layout import (
     D_H0, D_IN, D_ISAT, D_JA, D_KAP, D_KC, D_KFF, D_KFSTOP, D_KP, D_KSSTOP, D_KSTOP, D_KT, D_KV, D_KVFF, D_KW, D_L,
     D_LF, D_LOC, D_MS, D_PREF, D_R, D_STROKE, D_TAUC, D_TAUV, D_U0, D_V0A, D_V0B, D_VC, D_VF, D_XRATED, D_XSTOP,
     G_AUY, G_BETALINE, G_BR, G_BUY, G_CR, G_CUY, G_EPSR, G_FR, G_GMAX, G_KBLEED, G_KR, G_KRELIEF, G_KSTOPR, G_KSTOPY,
-    G_LAPR, G_MKCRACK, G_MKFULL, G_MKK, G_P0UY, G_PCAV, G_PLEAK, G_PPO, G_PRELIEF, G_QGEO, G_RSW, G_VLINE, G_VUY,
+    G_LAPR, G_MKCRACK, G_MKFULL, G_MKK, G_P0UY, G_PCAV, G_PLEAK, G_PPO, G_PRELIEF, G_PRFULL, G_PRK, G_PRSET, G_QGEO, G_RSW, G_VLINE, G_VUY,
     G_XRSTOP, G_YMAX, ND, NDRV, NPUMP, NU,
     O_FROD, S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
 
@@ -376,6 +376,58 @@ def makeup_valves(pa, pb, pt, va, vb, dpa, dpb, q_pa, q_at, q_pb, q_bt, q_leak, 
         q_mub = min(q_mub, max(-net, 0.0))
         dpb = floor_rate(pb, beta / vb * (net + q_mub), pcav)
     return dpa, dpb, q_mua, q_mub
+
+
+@njit(**INLINE)
+def port_relief_par(G):
+    """(setting p_s, pressure at full flow p_f (Pa, both above the return line), flow gain at full lift k_f (m^3/s
+    per sqrt(Pa))) of the cylinder-port relief valves."""
+    return G[G_PRSET], G[G_PRFULL], G[G_PRK]
+
+
+@njit(**INLINE)
+def port_relief_flow(dp, G):
+    """Catalogue curve of a cylinder-port relief valve: flow (m^3/s) at dp = p - p_t (Pa). The direct-acting
+    poppet relief of the catalogues (docs/sources.md#cylinder-port-relief-valves) is, at the datasheet level, the
+    curve of :func:`makeup_curve` with its own parameters: closed up to the setting, the opening area linear from
+    the setting to full flow at setting + override (Simscape's Pressure Relief Valve (IL), linear area-pressure
+    parameterisation), an orifice beyond."""
+    p_s, p_f, k_f = port_relief_par(G)
+    return makeup_curve(dp, p_s, p_f, k_f)
+
+
+@njit(**INLINE)
+def port_relief_valves(pa, pb, pt, va, vb, dpa, dpb, q_pa, q_at, q_pb, q_bt, q_leak, v, beta, pcav, aa, ab, pr):
+    """Cylinder-port (shock) relief valves from the two chambers of a cylinder to the return line (pressure pt), the
+    mirror of :func:`makeup_valves` at the same level, a quasi-static poppet: where a chamber is above pt plus the
+    setting, its valve passes Q_pr = min(makeup_curve(p - pt), surplus), the surplus being the inflow the
+    chamber's other flows leave after its compression by the rod, max(0, Q_PA - Q_AT - Q_leak - A_a v) (likewise
+    for B). So the rate (2.6) with the valve lies between 0 and the rate without it: the valve holds the chamber
+    where its catalogue curve passes the surplus (between the setting and setting + override while the surplus is
+    within the rated flow) and never empties it below. A poppet of a direct-acting relief opens in a few
+    milliseconds (the catalogues' "very fast"), and the valve's flow gain over a chamber's capacitance (1e3-5e4 1/s)
+    is faster than the 250 us sub-step: left to the integrator it would overshoot in one sub-step of a W-method
+    whose W was built with the valve closed. Where the surplus falls, the chamber is held where it got to (a real
+    poppet reseats below its crack, at 70-90 % of it: the catalogues' hysteresis) until the other flows draw it down.
+
+    dpa, dpb: the chamber rates without the valves (:func:`cylinder_chambers`, after :func:`makeup_valves`).
+    Returns (dp_a/dt, dp_b/dt (Pa/s), Q_pr,a, Q_pr,b (m^3/s)). A valve that passes nothing (closed, or above its
+    setting with no surplus) leaves its chamber's rate as it was, to the bit. pr: port_relief_par.
+    """
+    p_s, p_f, k_f = pr
+    q_pra = makeup_curve(pa - pt, p_s, p_f, k_f)
+    if q_pra > 0.0:
+        net = q_pa - q_at - q_leak - aa * v
+        q_pra = min(q_pra, max(net, 0.0))
+        if q_pra > 0.0:  # above the setting with nothing to vent: the rate without the valve, to the bit
+            dpa = floor_rate(pa, beta / va * (net - q_pra), pcav)
+    q_prb = makeup_curve(pb - pt, p_s, p_f, k_f)
+    if q_prb > 0.0:
+        net = q_pb - q_bt + q_leak + ab * v
+        q_prb = min(q_prb, max(net, 0.0))
+        if q_prb > 0.0:
+            dpb = floor_rate(pb, beta / vb * (net - q_prb), pcav)
+    return dpa, dpb, q_pra, q_prb
 
 
 @njit(**INLINE)

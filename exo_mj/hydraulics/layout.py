@@ -38,7 +38,8 @@ DRIVE_PRESSURES = (PY1, PY2, PA, PB)
  G_AUY, G_MUY, G_BUY, G_CUY, G_P0UY, G_PPO, G_VUY, G_KSTOPY,
  G_PRELIEF, G_KRELIEF, G_VLINE, G_BETALINE, G_KSTOPR,
  G_FIDELITY, G_COILMODE, G_VALVE,
- G_MKUP, G_MKCRACK, G_MKFULL, G_MKK, NG) = range(39)
+ G_MKUP, G_MKCRACK, G_MKFULL, G_MKK,
+ G_PRV, G_PRSET, G_PRFULL, G_PRK, NG) = range(43)
 
 # --- per-drive parameters D[i, ...] ---------------------------------------------------------------------------
 # coil (2.1)-(2.2): resistance, inductance, back-EMF factor, current-loop time constant
@@ -76,9 +77,11 @@ S_PSET, S_T0, S_QLOAD, NS = 0, 1, 2, 3
 # into A, into B through the valve's edges, from the supply, pilot; demanded current (A), reference position (m)
 # and velocity (m/s); powers (W): useful, its positive part, the four metering edges, pilot, leakage, compression,
 # friction; O_QMUA, O_QMUB: make-up flow from the return line into A and B (m^3/s); O_PMU: its power term in the
-# ledger (W, -(p_a q_mu,a + p_b q_mu,b), see model._drive_outputs)
+# ledger (W, -(p_a q_mu,a + p_b q_mu,b), see model._drive_outputs); O_QPRA, O_QPRB: port-relief flow from A and B
+# to the return line (m^3/s); O_PPR: its power term in the ledger (W, p_a q_pr,a + p_b q_pr,b)
 (O_FNET, O_FP, O_FFRIC, O_FROD, O_QA, O_QB, O_QSUP, O_QPILOT, O_ID, O_ZREF, O_VREF,
- O_PUSE, O_PUSEPOS, O_PPA, O_PAT, O_PPB, O_PBT, O_PPILOT, O_PLEAK, O_PCOMP, O_PFRIC, O_QMUA, O_QMUB, O_PMU, NO) = range(25)
+ O_PUSE, O_PUSEPOS, O_PPA, O_PAT, O_PPB, O_PBT, O_PPILOT, O_PLEAK, O_PCOMP, O_PFRIC, O_QMUA, O_QMUB, O_PMU,
+ O_QPRA, O_QPRB, O_PPR, NO) = range(28)
 # --- global outputs OG[...] -----------------------------------------------------------------------------------
 # flows (m^3/s): pump, geometric, regulator inlet, relief; swashplate angle (rad); powers (W): pump, supply-line
 # compression, relief, regulator, control-chamber compression, external flow load

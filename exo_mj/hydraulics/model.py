@@ -38,14 +38,15 @@ from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sig
     NROW, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB,
     R_QPILOT, R_QSUP, R_VA, R_VB, R_VREF, R_Y, R_ZREF, W, amplifier_par, armature, armature_par, chambers_par, coil,
     coil_par, control_chamber, control_piston, cylinder_chambers, edges_par, external_load, floor_rate, load_par,
-    makeup_par, makeup_valves, metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, reduced_par,
+    makeup_par, makeup_valves, metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, port_relief_par,
+    port_relief_valves, reduced_par,
     reduced_valve, reference, reference_par, regulator_spool, relief_valve, rod_accelerations, rod_forces, rod_par,
     servo_amplifier, smooth_sign, spool, spool_par, spos, ssqrt, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
-    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE,
+    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_PRV, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE,
     I_, NDRV, NPUMP, O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PMU, O_PPA, O_PPB,
-    O_PPILOT, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
+    O_PPILOT, O_PPR, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPRA, O_QPRB, O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
     OG_PREG, OG_PRELIEF, OG_QGEO, OG_QPUMP, OG_QREG, OG_QRELIEF, OMG, PA, PB, PHI, PS, PUY, PY1, PY2, S_QLOAD, S_T0, V,
     VR, VS, VY, XR, XS, Y, Z)
 from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled on its own, called (see there)
@@ -91,7 +92,7 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
     reference and the external load (the trigonometry); (2) one loop over the lanes evaluates every drive
     equation, vectorised by the compiler (no runtime calls, branches as selects, the parameters through the
     components' readers; the numpy error model drops the division-by-zero checks that would cut it into blocks);
-    (3) a scalar pass adds the make-up valves, writes dydt and the outputs and sums the supply flow in drive order.
+    (3) a scalar pass adds the make-up and port relief valves, writes dydt and the outputs and sums the supply flow in drive order.
     Then the rod accelerations and the pump. The direct-drive valve's loop stays scalar (its component is a call).
     """
     n = D.shape[0]
@@ -104,6 +105,8 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
     voltage = G[G_COILMODE] > 0.5
     mk = makeup_par(G)
     p_open = pt - mk[0] if G[G_MKUP] > 0.5 else -math.inf  # a chamber below it opens its make-up valve (Pa)
+    pr = port_relief_par(G)
+    p_relief = pt + pr[0] if G[G_PRV] > 0.5 else math.inf  # a chamber above it opens its port relief valve (Pa)
     ps = y[PS]
     t0 = S[S_T0]
 
@@ -136,7 +139,7 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
                                               amplifier_par(X, j), coil_par(X, j), edges_par(X, j),
                                               reduced_par(X, j), chambers_par(X, j), rod_par(X, j))
                 _lane_store(X, j, rates, extra)
-        q_drives += _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O)
+        q_drives += _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, y, dydt, O)
 
     rod_accelerations(n, U, A, O, dydt)
 
@@ -284,9 +287,9 @@ def _drive_direct(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, d, 
 
 
 @njit(cache=True, inline="always")
-def _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O):
+def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, y, dydt, O):
     """Pass (3) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1): the make-up valves where a chamber is
-    below p_open (Pa), dydt, the rod forces O[:, O_FROD] and (outputs) the rows of O. Returns the block's supply
+    below p_open (Pa), the port relief valves where one is above p_relief (Pa), dydt, the rod forces O[:, O_FROD] and (outputs) the rows of O. Returns the block's supply
     flow (m^3/s). Calls nothing with a branch that takes an array inside its loop (see components: the readers)."""
     q_drives = 0.0
     for jj in range(m):
@@ -305,6 +308,13 @@ def _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O):
                                                    X[j + W * R_QPA], X[j + W * R_QAT], X[j + W * R_QPB],
                                                    X[j + W * R_QBT], X[j + W * R_QLEAK], v, beta, pcav,
                                                    X[j + W * D_AA], X[j + W * D_AB], mk)
+        q_pra = 0.0
+        q_prb = 0.0
+        if pa > p_relief or pb > p_relief:
+            dpa, dpb, q_pra, q_prb = port_relief_valves(pa, pb, pt, X[j + W * R_VA], X[j + W * R_VB], dpa, dpb,
+                                                        X[j + W * R_QPA], X[j + W * R_QAT], X[j + W * R_QPB],
+                                                        X[j + W * R_QBT], X[j + W * R_QLEAK], v, beta, pcav,
+                                                        X[j + W * D_AA], X[j + W * D_AB], pr)
         for k in range(NDRV):
             dydt[b + k] = X[j + W * (R_F + k)]
         dydt[b + PA] = dpa
@@ -317,19 +327,21 @@ def _scatter(ps, pt, beta, pcav, p_open, mk, outputs, X, o, i0, m, y, dydt, O):
                            X[j + W * R_QAT], X[j + W * R_QPB], X[j + W * R_QBT], q_sup, X[j + W * R_QPILOT],
                            X[j + W * R_ID], X[j + W * R_ZREF], X[j + W * R_VREF], X[j + W * R_PPILOT],
                            X[j + W * R_QLEAK], X[j + W * R_PCOMPP], X[j + W * R_VA], X[j + W * R_VB], dpa, dpb,
-                           q_mua, q_mub)
+                           q_mua, q_mub, q_pra, q_prb)
     return q_drives
 
 
 @njit(cache=True, inline="always")
 def _drive_outputs(O, i, ps, pa, pb, v, beta, f_p, f_fr, q_pa, q_at, q_pb, q_bt, q_sup, q_pilot, i_d, zref, vref,
-                   p_pilot, q_leak, p_comp_pilot, va, vb, dpa, dpb, q_mua, q_mub):
+                   p_pilot, q_leak, p_comp_pilot, va, vb, dpa, dpb, q_mua, q_mub, q_pra, q_prb):
     """Drive i's row of O: forces (N), flows (m^3/s), demanded current and reference, and the ledger powers (W).
     Without branches (a select for the positive part): it takes O (see components: the readers).
 
     Make-up valves: the oil they take from the return line enters the chamber with the power p q_mu; the ledger
     books -(p_a q_mu,a + p_b q_mu,b): their throttling (p_t - p) q_mu less the p_t q_mu they take back from the
-    return line, which the meter-out edges' p q_out booked as lost (equal to the throttling for p_t = 0)."""
+    return line, which the meter-out edges' p q_out booked as lost (equal to the throttling for p_t = 0).
+    Port relief valves: the oil they vent leaves the chamber with the power p q_pr, booked as lost like the
+    meter-out edges' p q_out: their throttling (p - p_t) q_pr and the p_t q_pr it carries into the return line."""
     p_use = f_p * v
     O[i, O_FNET] = f_p - f_fr  # what the cylinder applies to the body (N, + extends)
     O[i, O_FP] = f_p
@@ -355,6 +367,9 @@ def _drive_outputs(O, i, ps, pa, pb, v, beta, f_p, f_fr, q_pa, q_at, q_pb, q_bt,
     O[i, O_QMUA] = q_mua
     O[i, O_QMUB] = q_mub
     O[i, O_PMU] = -(pa * q_mua + pb * q_mub)
+    O[i, O_QPRA] = q_pra
+    O[i, O_QPRB] = q_prb
+    O[i, O_PPR] = pa * q_pra + pb * q_prb
 
 
 @njit(cache=True, inline="always")

@@ -80,6 +80,11 @@ def pack_globals(p: HydraulicParams, fidelity="full", valve_type="nozzle_flapper
     G[M.G_MKCRACK] = mk.cracking_pressure
     G[M.G_MKFULL] = mk.full_lift_pressure_drop
     G[M.G_MKK] = mk.flow_gain
+    pr = p.port_relief
+    G[M.G_PRV] = 1.0 if pr.fitted else 0.0
+    G[M.G_PRSET] = pr.setting
+    G[M.G_PRFULL] = pr.full_flow_pressure
+    G[M.G_PRK] = pr.flow_gain
     return G
 
 
@@ -215,10 +220,14 @@ class HydraulicSystem:
         self._jac_time = -np.inf
         self._rosw_h = None  # the sub-step the inverse blocks of W were built for
         self._integrators = {}  # those of the step_* methods
-        # make-up valves: the chamber-pressure states, the pressure below which a valve is open, which are open
-        mk = self.params.makeup_valve
+        # make-up and port relief valves: the chamber-pressure states, the pressure below which a make-up valve is
+        # open (None: neither kind fitted; -inf: no make-up valves), the pressure above which a port relief is open
+        # (inf: none fitted), which chambers have a valve open
+        mk, pr = self.params.makeup_valve, self.params.port_relief
+        pt = self.params.fluid.tank_pressure
         self._mk_idx = np.array([self.drive_index(i, k) for i in range(self.n) for k in (M.PA, M.PB)])
-        self._mk_open_below = self.params.fluid.tank_pressure - mk.cracking_pressure if mk.fitted else None
+        self._mk_open_below = pt - mk.cracking_pressure if mk.fitted else (-np.inf if pr.fitted else None)
+        self._pr_open_above = pt + pr.setting if pr.fitted else np.inf
         self._mk_open = np.zeros(2 * self.n, dtype=bool)
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
@@ -382,10 +391,10 @@ class HydraulicSystem:
         return integ.advance(dt)
 
     def _makeup_switched(self):
-        """True if a make-up valve opened or closed since the last call. An open valve is a stiff path (its
-        flow gain over the chamber's capacitance, ~1e6 1/s) that W must contain, and one that closed must leave it:
-        the W-method keeps its stability only with a W close to the present Jacobian."""
-        return rosw.makeup_switched(self.y, self._mk_idx, self._mk_open, self._mk_open_below)
+        """True if a make-up or port relief valve opened or closed since the last call. An open valve changes the
+        chamber's row of the Jacobian (the quasi-static poppet holds the chamber: its rate no longer falls with its
+        pressure), and a W far from the present Jacobian costs the W-method its accuracy: W is rebuilt."""
+        return rosw.makeup_switched(self.y, self._mk_idx, self._mk_open, self._mk_open_below, self._pr_open_above)
 
     def refresh_jacobian(self, h):
         """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
@@ -468,11 +477,12 @@ class HydraulicSystem:
             "compression_storage": Ld[:, M.O_PCOMP].sum() + Lg[M.OG_PCOMPSUP] + Lg[M.OG_PCOMPREG],
             "cylinder_friction_work": Ld[:, M.O_PFRIC].sum(),
             "makeup_loss": Ld[:, M.O_PMU].sum(),
+            "port_relief_loss": Ld[:, M.O_PPR].sum(),
         }
         sinks = (out["useful_work"] + out["throttling_PA"] + out["throttling_AT"] + out["throttling_PB"]
                  + out["throttling_BT"] + out["pilot_loss"] + out["leakage_loss"] + out["relief_loss"]
                  + out["regulator_loss"] + out["compression_storage"] + out["external_flow_load"]
-                 + out["makeup_loss"])
+                 + out["makeup_loss"] + out["port_relief_loss"])
         out["residual"] = out["pump_energy"] - sinks
         out["relative_residual"] = out["residual"] / max(abs(out["pump_energy"]), 1e-30)
         return out

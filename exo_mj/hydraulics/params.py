@@ -399,6 +399,38 @@ class MakeupValve:
 
 
 @dataclasses.dataclass(frozen=True)
+class PortRelief:
+    """Cylinder-port (shock) relief valves: one from each cylinder chamber to the return line, the standard element
+    that protects a closed-centre servo drive from the pressure peaks of impact loads, which the pump's relief on
+    the supply line cannot see (docs/sources.md#cylinder-port-relief-valves). A direct-acting poppet relief
+    cartridge; datasheet model (``components.port_relief_flow``): closed up to the setting, the opening area linear
+    up to the rated flow at setting + override, an orifice after that. Pressures above the return line."""
+
+    fitted: bool = _f(True, "-", "docs/sources.md#cylinder-port-relief-valves: work-port (cross-port) reliefs "
+                      "protect cylinders from overpressure (V H); the paper's model has none",
+                      "true: a port relief valve at every cylinder chamber", choices=(True, False))
+    setting: float = _pos(260e5, "Pa", "docs/sources.md#cylinder-port-relief-valves: 13 % above the 230 bar pump "
+                          "relief, below the cylinders' 375 bar proof pressure (D)",
+                          "cracking pressure above the return line", hi=420e5)
+    override: float = _pos(20e5, "Pa", "docs/sources.md#cylinder-port-relief-valves: a direct-acting poppet's "
+                           "limited pressure rise, ~8 % of the setting (D M)",
+                           "pressure rise from the setting to the rated flow", hi=100e5)
+    rated_flow: float = _pos(30.0 / 60000.0, "m^3/s", "docs/sources.md#cylinder-port-relief-valves: size-08 "
+                             "direct-acting cartridge class, 30-35 l/min (V M); 4x the largest impact flow",
+                             "flow at setting + override (30 l/min); Q = k sqrt(dp) beyond", hi=1e-2)
+
+    @property
+    def full_flow_pressure(self):
+        """Pressure above the return line at the rated flow, p_f = setting + override (Pa)."""
+        return self.setting + self.override
+
+    @property
+    def flow_gain(self):
+        """Flow gain at full lift, k_f = Q_rated / sqrt(p_f) (m^3/s per sqrt(Pa))."""
+        return self.rated_flow / math.sqrt(self.full_flow_pressure)
+
+
+@dataclasses.dataclass(frozen=True)
 class Amplifier:
     """Servo amplifier of the position loop (paper Fig. 10): i_d = sat(i_bias + K_p e + K_ff v_ref, +-i_N)."""
 
@@ -423,6 +455,7 @@ class HydraulicParams:
     direct_drive: DirectDriveValve = dataclasses.field(default_factory=DirectDriveValve)
     pressure_pilot: PressurePilot = dataclasses.field(default_factory=PressurePilot)
     makeup_valve: MakeupValve = dataclasses.field(default_factory=MakeupValve)
+    port_relief: PortRelief = dataclasses.field(default_factory=PortRelief)
     cylinders: dict = dataclasses.field(default_factory=lambda: default_cylinders())
 
     def replace(self, **kw):
@@ -438,7 +471,8 @@ def default_cylinders():
 
 
 SECTIONS = {"fluid": Fluid, "valve": ServoValve, "pump": Pump, "supply": SupplyLine, "amplifier": Amplifier,
-            "direct_drive": DirectDriveValve, "pressure_pilot": PressurePilot, "makeup_valve": MakeupValve}
+            "direct_drive": DirectDriveValve, "pressure_pilot": PressurePilot, "makeup_valve": MakeupValve,
+            "port_relief": PortRelief}
 
 
 def _check_value(cls, name, value, source, key):
@@ -497,6 +531,10 @@ def validate(params, source="parameters"):
         raise InputError(source, "makeup_valve.cracking_pressure", "must leave the return pressure minus it above "
                          "fluid.cavitation_pressure (the valves would never open)")
     p = params.pump
+    pr = params.port_relief
+    if pr.fitted and pr.setting <= p.pressure_setpoint:
+        raise InputError(source, "port_relief.setting", f"{pr.setting:g} Pa must be above pump.pressure_setpoint "
+                         f"({p.pressure_setpoint:g} Pa): the valves would vent every loaded chamber in normal work")
     if p.relief_pressure <= p.pressure_setpoint:
         raise InputError(source, "pump.relief_pressure", "must be above pump.pressure_setpoint")
     return params

@@ -88,13 +88,14 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
 
 
 @njit(cache=True)
-def makeup_switched(y, mk_idx, mk_open, below):
-    """True if a make-up check valve opened or closed since the last call: a chamber pressure y[mk_idx[j]] (Pa)
-    is below ``below`` where mk_open[j] (bool, (2 n,), updated in place) says it was not, or the reverse. The caller
-    then refreshes W (an open valve is a stiff path W must contain). Compiled: the numpy form cost ~10 us a call."""
+def makeup_switched(y, mk_idx, mk_open, below, above):
+    """True if a make-up check valve or a port relief valve opened or closed since the last call: a chamber
+    pressure y[mk_idx[j]] (Pa) is below ``below`` (make-up open) or above ``above`` (port relief open) where
+    mk_open[j] (bool, (2 n,), updated in place) says it was not, or the reverse. The caller then refreshes W (an
+    open valve is a stiff path W must contain). Compiled: the numpy form cost ~10 us a call."""
     changed = False
     for j in range(mk_idx.size):
-        now = y[mk_idx[j]] < below
+        now = y[mk_idx[j]] < below or y[mk_idx[j]] > above
         if now != mk_open[j]:
             changed = True
         mk_open[j] = now
