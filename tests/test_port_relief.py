@@ -79,7 +79,8 @@ def test_impact_held_in_the_valve_range_and_the_books_close():
     about 300 bar above the 150 bar it holds): without port reliefs the trapped chamber passes 290 bar; with them
     it is held between the setting and the full-flow pressure (the impact flow A_a v = 11.8 l/min is within the
     rated 30 l/min); the books close to round-off with the port-relief item, which is the vented volume times a
-    pressure inside the valve's range; mass at the chamber: valve edges - port relief - leakage = V / beta dp/dt + A_a v."""
+    pressure inside the valve's range; mass at the chamber: valve edges - port relief - leakage
+    = V / beta dp/dt + A_a v."""
     bare, peak_bare = _knee_impact(_with_relief(False), -0.4)
     assert peak_bare > 290 * BAR
     hs, peak = _knee_impact(_with_relief(True), -0.4)
@@ -101,11 +102,11 @@ def test_impact_held_in_the_valve_range_and_the_books_close():
 
 
 def test_mass_conservation_with_open_port_reliefs():
-    """Random states with chambers from 200 to 300 bar (rods moving either way, up to 0.5 m/s): at every chamber the valve's edge
-    flow minus the port-relief flow and the leakage equals (V / beta) dp/dt + dV/dt; the port-relief flow is at
-    most the catalogue flow at the chamber's pressure (0 below the setting) and at most the chamber's surplus, so
-    an open valve never drives the chamber's pressure down; the supply balance is untouched (the vented oil goes
-    to the return line)."""
+    """Random states with chambers from 200 to 300 bar (rods moving either way, up to 0.5 m/s): at every chamber
+    the valve's edge flow minus the port-relief flow and the leakage equals (V / beta) dp/dt + dV/dt; the
+    port-relief flow is at most the catalogue flow at the chamber's pressure (0 below the setting) and at most the
+    chamber's surplus, so an open valve never drives the chamber's pressure down; the supply balance is untouched
+    (the vented oil goes to the return line)."""
     rng = np.random.default_rng(12)
     p = HydraulicParams()
     hs = HydraulicSystem(p)

@@ -79,3 +79,21 @@ def test_energy_ledger_closes_on_walk(walk_run):
     assert summary["status"] == "ok"
     assert summary["hydraulic_states"] == 116
     assert set(summary["cylinders"]) == set(C.CYLINDERS)
+
+
+def test_port_reliefs_bound_the_heel_strike_peaks(walk_run):
+    """The heel strikes compress a trapped chamber (without cylinder-port relief valves the default walk's left ankle
+    reached 291 bar, past the 230 bar pump relief, which cannot see it): with the port reliefs no chamber exceeds
+    their full-flow pressure, setting + override (docs/sources.md#cylinder-port-relief-valves), and what they vent
+    is booked (tests/test_port_relief.py checks the valve itself)."""
+    sc, summary, _ = walk_run
+    from exo_mj.modes import hydraulic_params
+
+    pr = hydraulic_params(sc).port_relief
+    assert pr.fitted
+    peak = max(c["peak_pressure_Pa"] for c in summary["cylinders"].values())
+    assert peak <= pr.full_flow_pressure
+    vented = summary["energy_ledger_J"]["port_relief_loss"]
+    assert vented >= 0.0
+    if peak > pr.setting:  # a chamber rises past the setting only while its valve vents
+        assert vented > 0.0

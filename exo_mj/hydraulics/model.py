@@ -13,6 +13,8 @@ Equations in the paper's numbering (Borovin, Kostyuk, Seet 2004), one compiled f
           A = J M^-1 J^T from MuJoCo in the coupled mode: the rods are local states inside the sub-steps)
     (4.1)-(4.6) pump flow from the swashplate angle, supply-line continuity, regulator spool, control piston with
           the two-edge control-chamber pressure, plus a relief valve and pump leakage.
+    at every cylinder chamber: a make-up check valve from the return line and a port (shock) relief valve to it,
+          both quasi-static poppets (components.makeup_valves, port_relief_valves).
     A drive's valve is the paper's nozzle-flapper valve (above) or another type of
     :data:`exo_mj.hydraulics.valves.VALVE_TYPES`, chosen by ``G[G_VALVE]`` (one dispatch branch per type below).
 
@@ -44,9 +46,11 @@ from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sig
     servo_amplifier, smooth_sign, spool, spool_par, spos, ssqrt, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
-    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_PRV, G_MUY, G_PCAV, G_PT, G_VALVE, G_VLINE,
+    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PRV, G_PT, G_VALVE,
+    G_VLINE,
     I_, NDRV, NPUMP, O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PMU, O_PPA, O_PPB,
-    O_PPILOT, O_PPR, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPRA, O_QPRB, O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
+    O_PPILOT, O_PPR, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPRA, O_QPRB,
+    O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
     OG_PREG, OG_PRELIEF, OG_QGEO, OG_QPUMP, OG_QREG, OG_QRELIEF, OMG, PA, PB, PHI, PS, PUY, PY1, PY2, S_QLOAD, S_T0, V,
     VR, VS, VY, XR, XS, Y, Z)
 from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled on its own, called (see there)
@@ -92,8 +96,9 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
     reference and the external load (the trigonometry); (2) one loop over the lanes evaluates every drive
     equation, vectorised by the compiler (no runtime calls, branches as selects, the parameters through the
     components' readers; the numpy error model drops the division-by-zero checks that would cut it into blocks);
-    (3) a scalar pass adds the make-up and port relief valves, writes dydt and the outputs and sums the supply flow in drive order.
-    Then the rod accelerations and the pump. The direct-drive valve's loop stays scalar (its component is a call).
+    (3) a scalar pass adds the make-up and port relief valves, writes dydt and the outputs and sums the supply
+    flow in drive order. Then the rod accelerations and the pump. The direct-drive valve's loop stays scalar (its
+    component is a call).
     """
     n = D.shape[0]
     beta = G[G_BETA]
@@ -289,8 +294,9 @@ def _drive_direct(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, d, 
 @njit(cache=True, inline="always")
 def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, y, dydt, O):
     """Pass (3) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1): the make-up valves where a chamber is
-    below p_open (Pa), the port relief valves where one is above p_relief (Pa), dydt, the rod forces O[:, O_FROD] and (outputs) the rows of O. Returns the block's supply
-    flow (m^3/s). Calls nothing with a branch that takes an array inside its loop (see components: the readers)."""
+    below p_open (Pa), the port relief valves where one is above p_relief (Pa), dydt, the rod forces O[:, O_FROD]
+    and (outputs) the rows of O. Returns the block's supply flow (m^3/s). Calls nothing with a branch that takes
+    an array inside its loop (see components: the readers)."""
     q_drives = 0.0
     for jj in range(m):
         j = o + jj

@@ -30,13 +30,18 @@ from exo_mj.study import engine, results, spec, sweep
 SAMPLERS = ("tpe", "nsga2")
 DIRECTIONS = ("minimize", "maximize")
 RELIEF = "relief"  # constraint bound: each scenario's pump.relief_pressure
+# constraint bound: each scenario's cylinder-port relief valves' full-flow pressure, port_relief.setting + override
+# (the pump relief where they are not fitted): a chamber above it has outrun the valves' rated flow
+PORT_RELIEF = "port_relief"
+PRESSURE_BOUNDS = (RELIEF, PORT_RELIEF)
 
 
 @dataclass(frozen=True)
 class Settings:
     """The validated ``[optimize]`` table: objectives (metrics of :data:`exo_mj.study.results.METRICS`, combined
     over the scenarios as listed there), their directions, the sampler ("tpe": one objective, "nsga2": several),
-    seed, batch (trials asked and told together), constraints ((metric, upper bound in SI or "relief"), ...)."""
+    seed, batch (trials asked and told together), constraints ((metric, upper bound in SI, "relief" or
+    "port_relief"), ...)."""
 
     objectives: tuple
     directions: tuple
@@ -75,10 +80,11 @@ def settings(study):
         key = f"optimize.constraints.{m}"
         if m not in results.METRICS:
             raise InputError(p, key, f"unknown metric; allowed: {', '.join(results.METRICS)}")
-        if b == RELIEF and m == "peak_pressure_Pa":
-            out.append((m, RELIEF))
+        if b in PRESSURE_BOUNDS and m == "peak_pressure_Pa":
+            out.append((m, b))
         elif isinstance(b, bool) or not isinstance(b, (int, float)):
-            raise InputError(p, key, 'must be an upper bound in SI units (or "relief" for peak_pressure_Pa)')
+            raise InputError(p, key, 'must be an upper bound in SI units (or "relief" or "port_relief" for '
+                             'peak_pressure_Pa)')
         else:
             out.append((m, float(b)))
     for a in study.axes:
@@ -189,12 +195,17 @@ def _counted(ostudy):
                if "status" in t.user_attrs)
 
 
-def _relief(sc):
+def _relief(sc, bound=RELIEF):
+    """The pressure bound (Pa) named ``bound`` of scenario sc: its pump relief setting, or (``"port_relief"``) the
+    full-flow pressure of its cylinder-port relief valves, the pump relief where they are not fitted."""
     from exo_mj import solve_cache
     from exo_mj.modes import hydraulic_params
 
     with solve_cache.warm():
-        return hydraulic_params(sc).pump.relief_pressure
+        p = hydraulic_params(sc)
+    if bound == PORT_RELIEF and p.port_relief.fitted:
+        return p.port_relief.full_flow_pressure
+    return p.pump.relief_pressure
 
 
 def _trial_jobs(study, out, trial):
@@ -216,8 +227,9 @@ def _evaluate(st, runs, recs):
     m = results.aggregate(rs)
     cons = []
     for metric, bound in st.constraints:
-        if bound == RELIEF:
-            cons.append(max((r["peak_pressure_Pa"] - _relief(sc)) / _relief(sc) for (_, sc, _), r in zip(runs, rs)))
+        if bound in PRESSURE_BOUNDS:
+            cons.append(max((r["peak_pressure_Pa"] - _relief(sc, bound)) / _relief(sc, bound)
+                            for (_, sc, _), r in zip(runs, rs)))
         else:
             cons.append((m[metric] - bound) / abs(bound) if bound else m[metric] - bound)
     return m, cons, "ok", None
