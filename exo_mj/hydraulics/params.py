@@ -410,13 +410,13 @@ class PortRelief:
                       "protect cylinders from overpressure (V H); the paper's model has none",
                       "true: a port relief valve at every cylinder chamber", choices=(True, False))
     setting: float = _pos(260e5, "Pa", "docs/sources.md#cylinder-port-relief-valves: 13 % above the 230 bar pump "
-                          "relief, below the cylinders' 375 bar proof pressure (D)",
+                          "relief; full flow below the cylinders' 375 bar proof pressure (D)",
                           "cracking pressure above the return line", hi=420e5)
     override: float = _pos(20e5, "Pa", "docs/sources.md#cylinder-port-relief-valves: a direct-acting poppet's "
                            "limited pressure rise, ~8 % of the setting (D M)",
                            "pressure rise from the setting to the rated flow", hi=100e5)
     rated_flow: float = _pos(30.0 / 60000.0, "m^3/s", "docs/sources.md#cylinder-port-relief-valves: size-08 "
-                             "direct-acting cartridge class, 30-35 l/min (V M); 4x the largest impact flow",
+                             "direct-acting cartridge class, 30-35 l/min (V M); ~10x the walk's largest vented flow",
                              "flow at setting + override (30 l/min); Q = k sqrt(dp) beyond", hi=1e-2)
 
     @property
