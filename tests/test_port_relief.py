@@ -155,3 +155,15 @@ def test_port_relief_setting_checked_against_the_supply():
     with pytest.raises(InputError, match="port_relief.setting"):
         params_from_dict({"port_relief": {"setting": 200e5}})
     assert params_from_dict({"port_relief": {"setting": 200e5, "fitted": False}}).port_relief.fitted is False
+
+
+def test_optimize_bounds_the_chambers_by_the_port_reliefs_full_flow():
+    """The optimiser's "port_relief" bound (exo_mj/study/optimize.py; studies/joint_optimize.toml): the port
+    reliefs' full-flow pressure, setting + override = 280 bar; the 230 bar pump relief where none are fitted."""
+    from exo_mj import scenario as scn
+    from exo_mj.study import optimize
+
+    sc = scn.load(scn.resolve_path("scenarios/standup.toml"))
+    bare = scn.load(scn.resolve_path("scenarios/standup.toml"), ["params.port_relief.fitted=false"])
+    assert optimize._relief(sc, optimize.PORT_RELIEF) == 280 * BAR
+    assert optimize._relief(bare, optimize.PORT_RELIEF) == optimize._relief(sc, optimize.RELIEF) == 230 * BAR
