@@ -13,12 +13,21 @@ docs/sources.md#balance-planning):
 * hip strategy: the pelvis (trunk) pitch error against the plan, e_p = pitch - pitch_ref (rad), and its rate, turn
   the hips of the stance legs: delta_hip = -w_i (K_p e_p + D_p e_p'), rotating the trunk back toward its planned
   pitch about the stance hip.
+* pelvis-path strategy: the pelvis pose error against the planned pelvis path in the world, e = (x, z, pitch) -
+  (x, z, pitch)_ref (m, m, rad; what an inertial unit with leg odometry measures), and its rate move the hip, knee
+  and ankle of each foot on the floor by delta_q_i = -v_i J_i^+ (K_s e + D_s e') (rad), v_i = min(2 w_i, 1) (each leg
+  on the floor moves the pelvis by the whole command, the two of a double support in parallel), J_i (3 x 3) the pose
+  per joint angle of leg i with its foot held (d pose / d(hip, knee, ankle) at the reference posture; J^+ its
+  damped inverse, DAMP_POSE). With stiff position servos this commands the pelvis by -K_s e: the steady departure
+  of the body from the plan (the servos' load and velocity errors summed over the chain, a foot placed off the plan)
+  falls to 1 / (1 + K_s) of what it would be. This is what pulls the body back onto the path the world spring is
+  anchored to (docs/balance.md#the-pelvis-path-feedback).
 
 Each correction is limited to +-``max_angle`` and mapped to the cylinder length through the reference's moment arm
 of that cylinder (dL/dtheta, m/rad, at the reference posture); the kernel writes rows k and k + 1 of the sim's
 reference lengths as original + correction, so the reference rate (row k + 1 - row k) is the planned one.
 
-Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad.
+Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad, K_s 1, D_s s.
 """
 
 from __future__ import annotations
@@ -35,6 +44,7 @@ from exo_mj import constants as C
 ON_FLOOR_M = 2e-3  # m, a reference foot whose lowest corner is this low is on the floor
 BLEND_S = 0.05  # s, the stance shares are smoothed over this time (a double support blends the legs)
 RATE_FILTER_S = 0.01  # s, time constant of the centre-of-mass rate estimate
+DAMP_POSE = 0.05  # m/rad, damping of the pose Jacobian's inverse (a straight knee leaves the leg's length singular)
 
 
 @dataclasses.dataclass
@@ -87,11 +97,46 @@ def _reference_geometry(model, ref, every=8):
     return arms, com, fx
 
 
+def _pose_jacobians(model, ref, every=8, eps=1e-6):
+    """(nt, 2, 3, 3) damped inverse J^+ of each leg's pose Jacobian along the reference (module docstring): rows
+    (hip, knee, ankle) of leg [left, right], columns pelvis (x, z, pitch) relative to the foot held fixed (world
+    axes); rad per m, m, rad. On every ``every``-th sample, interpolated."""
+    d = mujoco.MjData(model)
+    nt = len(ref.t)
+    idx = np.unique(np.append(np.arange(0, nt, every), nt - 1))
+    root = [model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    feet = [model.body(f"{s}_foot").id for s in C.SIDES]
+
+    def rel(q, foot):
+        """pelvis pose - foot pose (x, z, pitch) in world axes."""
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        R = d.xmat[foot].reshape(3, 3)
+        return np.array([q[root[0]] - d.xpos[foot, 0], q[root[1]] - d.xpos[foot, 2],
+                         q[root[2]] - np.arctan2(R[0, 2], R[0, 0])])
+
+    out = np.empty((len(idx), 2, 3, 3))
+    for n, k in enumerate(idx):
+        q0 = ref.qpos[k]
+        for s, side in enumerate(C.SIDES):
+            r0 = rel(q0, feet[s])
+            J = np.empty((3, 3))
+            for c, jt in enumerate(("hip", "knee", "ankle")):
+                q = q0.copy()
+                q[model.jnt_qposadr[model.joint(f"{side}_{jt}").id]] += eps
+                J[:, c] = (rel(q, feet[s]) - r0) / eps
+            # the joint change that moves the pelvis by dp with the foot held: (J^T J + l^2 I)^-1 J^T dp
+            out[n, s] = np.linalg.solve(J.T @ J + DAMP_POSE**2 * np.eye(3), J.T)
+    flat = out.reshape(len(idx), 18)
+    return np.stack([np.interp(np.arange(nt), idx, flat[:, i]) for i in range(18)], axis=1).reshape(nt, 2, 3, 3)
+
+
 def make_feedback(model, ref, gains, max_angle, length_range):
     """The :class:`ReferenceFeedback` for reference ``ref`` (motion.Reference on the body grid).
 
     Args:
-        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad). max_angle: limit of each correction (rad).
+        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad[, K_s, D_s s]) (module docstring; the
+            pelvis-path gains K_s, D_s are 0 when left out). max_angle: limit of each correction (rad).
         length_range: (10, 2) cylinder length range (m); the corrected lengths stay 1 mm inside.
     """
     from exo_mj import solve_cache  # they depend on the model and the reference alone: computed once (~5 s)
@@ -99,31 +144,44 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     arms, com_ref, foot_ref, share = solve_cache.reference_arrays(
         "balance-geometry", model, ref, lambda: (*_reference_geometry(model, ref), _stance_shares(model, ref)),
         __file__)
+    gains = tuple(gains) + (0.0,) * (6 - len(gains))
+    if gains[4] or gains[5]:
+        (pose_inv,) = solve_cache.reference_arrays("balance-pose", model, ref,
+                                                   lambda: (_pose_jacobians(model, ref),), __file__)
+    else:  # the pelvis-path strategy off: no Jacobians needed (the kernel reads none)
+        pose_inv = np.zeros((len(ref.t), 2, 3, 3))
     cyl = {name: i for i, name in enumerate(C.CYLINDERS)}
     ankle = np.array([cyl[f"{s}_ankle_cyl"] for s in C.SIDES])
     hip = np.array([cyl[f"{s}_hip_cyl"] for s in C.SIDES])
+    knee = np.array([cyl[f"{s}_knee_cyl"] for s in C.SIDES])
     feet = np.array([model.body(f"{s}_foot").id for s in C.SIDES])
     pitch_q = model.jnt_qposadr[model.joint("root_pitch").id]
     pitch_v = model.jnt_dofadr[model.joint("root_pitch").id]
     dt = ref.t[1] - ref.t[0]
     pitch_ref = np.ascontiguousarray(ref.qpos[:, pitch_q])
     pitch_rate_ref = np.gradient(pitch_ref, dt)
+    root_q = np.array([model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS], np.int64)
+    root_v = np.array([model.jnt_dofadr[model.joint(j).id] for j in C.ROOT_JOINTS], np.int64)
+    pose_ref = np.ascontiguousarray(ref.qpos[:, root_q])  # (nt, 3) planned pelvis x, z, pitch
+    pose_rate_ref = np.ascontiguousarray(np.gradient(pose_ref, dt, axis=0))
     com_rate_ref = np.gradient(com_ref, dt)
     foot_rate_ref = np.gradient(foot_ref, dt, axis=0)
     lim = np.asarray(length_range, float) + np.array([1e-3, -1e-3])
-    idx = np.array([ankle[0], ankle[1], hip[0], hip[1], feet[0], feet[1], pitch_q, pitch_v], np.int64)
-    g = np.array([*gains, max_angle, np.exp(-dt / RATE_FILTER_S)], float)
+    idx = np.array([ankle[0], ankle[1], hip[0], hip[1], feet[0], feet[1], pitch_q, pitch_v, knee[0], knee[1],
+                    *root_q, *root_v], np.int64)
+    g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), *gains[4:]], float)
     state = np.zeros(4)  # previous (com - stance foot) x, its filtered rate, started flag, spare
     lengths0 = np.array(ref.lengths, float, order="C")
     args = (lengths0, np.ascontiguousarray(arms), np.ascontiguousarray(share), com_ref, com_rate_ref,
             np.ascontiguousarray(foot_ref), np.ascontiguousarray(foot_rate_ref), pitch_ref, pitch_rate_ref,
-            np.ascontiguousarray(lim), idx, g, state)
+            np.ascontiguousarray(lim), idx, g, state, pose_ref, pose_rate_ref, np.ascontiguousarray(pose_inv))
     return ReferenceFeedback(balance_kernel, args, tuple(gains))
 
 
 @njit(cache=True)
 def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, lengths0, arms, share, com_ref,
-                   com_rate_ref, foot_ref, foot_rate_ref, pitch_ref, pitch_rate_ref, lim, idx, g, state):
+                   com_rate_ref, foot_ref, foot_rate_ref, pitch_ref, pitch_rate_ref, lim, idx, g, state, pose_ref,
+                   pose_rate_ref, pose_inv):
     """One control step (module docstring): rewrite rows k, k + 1 of ref_lengths (nt, 10; m)."""
     wl = share[k, 0]
     wr = share[k, 1]
@@ -146,12 +204,24 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
     lim_a = g[4]
     u_ankle = -(g[0] * e_x + g[1] * e_v)
     u_hip = -(g[2] * e_p + g[3] * e_w)
+    # the pelvis-path strategy: the commanded pelvis pose change -(K_s e + D_s e') (m, m, rad)
+    dp0 = -(g[6] * (qpos[idx[10]] - pose_ref[k, 0]) + g[7] * (qvel[idx[13]] - pose_rate_ref[k, 0]))
+    dp1 = -(g[6] * (qpos[idx[11]] - pose_ref[k, 1]) + g[7] * (qvel[idx[14]] - pose_rate_ref[k, 1]))
+    dp2 = -(g[6] * (qpos[idx[12]] - pose_ref[k, 2]) + g[7] * (qvel[idx[15]] - pose_rate_ref[k, 2]))
     n = ref_lengths.shape[0]
     for side in range(2):
         w = share[k, side]
-        da = min(max(w * u_ankle, -lim_a), lim_a)
-        dh = min(max(w * u_hip, -lim_a), lim_a)
-        for c, dq in ((idx[side], da), (idx[2 + side], dh)):
+        P = pose_inv[k, side]
+        # every leg on the floor moves the pelvis by the whole command (the legs of a double support in parallel):
+        # weight 1 from a share of 1/2 up, blended to 0 with the share as the foot leaves the floor
+        wp = min(2.0 * w, 1.0)
+        dqh = wp * (P[0, 0] * dp0 + P[0, 1] * dp1 + P[0, 2] * dp2)
+        dqk = wp * (P[1, 0] * dp0 + P[1, 1] * dp1 + P[1, 2] * dp2)
+        dqa = wp * (P[2, 0] * dp0 + P[2, 1] * dp1 + P[2, 2] * dp2)
+        da = min(max(w * u_ankle + dqa, -lim_a), lim_a)
+        dh = min(max(w * u_hip + dqh, -lim_a), lim_a)
+        dk = min(max(dqk, -lim_a), lim_a)
+        for c, dq in ((idx[side], da), (idx[2 + side], dh), (idx[8 + side], dk)):
             for row in (k, k + 1):
                 if row < n:
                     v = lengths0[row, c] + arms[row, c] * dq

@@ -191,12 +191,19 @@ class Balance(_Section):
                                 "0.2 s diverges; docs/balance.md#gains)", lo_open=False)
     hip_pitch_rate_gain: float = key(0.0, "rad s/rad", 0.0, 1.0, "hip strategy: per rad/s of pelvis pitch rate "
                                      "error", lo_open=False)
+    pelvis_path_gain: float = key(0.0, "1", 0.0, 20.0, "pelvis-path strategy: commanded pelvis pose change per unit "
+                                  "of pose error against the planned pelvis path (x, z, pitch), through the hip, knee "
+                                  "and ankle of the feet on the floor (docs/balance.md#the-pelvis-path-feedback)",
+                                  lo_open=False)
+    pelvis_path_rate_gain: float = key(0.0, "s", 0.0, 1.0, "pelvis-path strategy: per unit of pose rate error",
+                                       lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
 
     @property
     def feedback_gains(self):
-        """(K_x, D_x, K_p, D_p) of the balance feedback (all 0: no feedback)."""
-        return (self.ankle_com_gain, self.ankle_com_rate_gain, self.hip_pitch_gain, self.hip_pitch_rate_gain)
+        """(K_x, D_x, K_p, D_p, K_s, D_s) of the balance feedback (all 0: no feedback)."""
+        return (self.ankle_com_gain, self.ankle_com_rate_gain, self.hip_pitch_gain, self.hip_pitch_rate_gain,
+                self.pelvis_path_gain, self.pelvis_path_rate_gain)
 
 
 @dataclass(frozen=True)

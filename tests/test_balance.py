@@ -152,3 +152,60 @@ def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
     late = ph > 0.49
     assert (rh[late, 1] - lh[late, 1]).min() > -5e-4
+
+
+def test_pelvis_path_feedback_moves_the_pelvis_back(model):
+    """The pelvis-path strategy: with the measured state on the plan it writes the planned lengths; a pelvis found
+    e ahead of its planned path turns hip, knee and ankle of each leg on the floor so that, by the forward
+    kinematics with the foot held, the pelvis moves back by K_s e (x) and stays put in z and pitch, up to what the
+    damped inverse leaves undone."""
+    dt = 0.002
+    ref = motion.standup(model, dt, 0.1)
+    K = 1.5
+    fb = balance_feedback.make_feedback(model, ref, (0.0, 0.0, 0.0, 0.0, K, 0.0), 0.1,
+                                        body.cylinder_length_range(model))
+    d = mujoco.MjData(model)
+    k = 20
+    d.qpos[:] = ref.qpos[k]
+    mujoco.mj_forward(model, d)
+    root_q = [model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    root_v = [model.jnt_dofadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    qvel = np.zeros(model.nv)
+    qvel[root_v] = fb.args[14][k]  # the planned pelvis rates
+    lengths = np.array(ref.lengths, order="C")
+    fb.kernel(k, False, dt, d.qpos, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
+    np.testing.assert_allclose(lengths, ref.lengths, atol=1e-12)
+    e = 1e-3  # m, the pelvis ahead of the plan
+    q = d.qpos.copy()
+    q[root_q[0]] += e
+    fb.kernel(k, False, dt, q, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
+    arms = fb.args[1]
+    feet = [model.body(f"{s}_foot").id for s in C.SIDES]
+
+    def rel(qq, foot):
+        d.qpos[:] = qq
+        mujoco.mj_kinematics(model, d)
+        R = d.xmat[foot].reshape(3, 3)
+        return np.array([qq[root_q[0]] - d.xpos[foot, 0], qq[root_q[1]] - d.xpos[foot, 2],
+                         qq[root_q[2]] - math.atan2(R[0, 2], R[0, 0])])
+
+    for s, side in enumerate(C.SIDES):
+        qc = ref.qpos[k].copy()
+        for jt in ("hip", "knee", "ankle"):
+            i = C.CYLINDERS.index(f"{side}_{jt}_cyl")
+            dq = (lengths[k, i] - ref.lengths[k, i]) / arms[k, i]
+            assert dq != 0.0
+            qc[model.jnt_qposadr[model.joint(f"{side}_{jt}").id]] += dq
+        q0 = ref.qpos[k]
+        moved = rel(qc, feet[s]) - rel(q0, feet[s])
+        # the damped inverse J^T (J J^T + l^2)^-1 leaves at most l^2 / (s_min^2 + l^2) of the command undone,
+        # s_min the smallest singular value of the leg's pose Jacobian (recomputed here by finite differences)
+        J = np.empty((3, 3))
+        for c, jt in enumerate(("hip", "knee", "ankle")):
+            qq = q0.copy()
+            qq[model.jnt_qposadr[model.joint(f"{side}_{jt}").id]] += 1e-6
+            J[:, c] = (rel(qq, feet[s]) - rel(q0, feet[s])) / 1e-6
+        lam2 = balance_feedback.DAMP_POSE**2
+        bound = lam2 / (np.linalg.svd(J, compute_uv=False).min() ** 2 + lam2) * K * e
+        assert np.linalg.norm(moved - [-K * e, 0.0, 0.0]) <= bound + 1e-7  # + the linearisation over 1.5 mm
+        assert moved[0] < -0.9 * K * e
