@@ -151,7 +151,8 @@ class CoupledSimulation:
         self._lay = K.make_layout(self.ten, self._idx_z, self._idx_v,
                                   (model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind),
                                   (model.M_rownnz, model.M_rowadr, model.M_colind), self.root_qadr, self.root_dofs,
-                                  (M.U_ABIAS, M.U_C0, M.U_C1, M.S_T0, M.O_FNET))
+                                  (M.U_ABIAS, M.U_C0, M.U_C1, M.S_T0, M.O_FNET, M.U_C2),
+                                  np.rint(self.hs.D[:, M.D_TAFF] / dt).astype(np.int64))
         self._efc_sparse = bool(mujoco.mj_isSparse(model))
         self._ref_qpos = np.ascontiguousarray(reference.qpos, dtype=float)
         # the sim's own copy: a reference feedback (below) rewrites rows k, k + 1 during the run

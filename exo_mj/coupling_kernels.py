@@ -20,21 +20,23 @@ CNSTRSTATE_QUADRATIC = 1
 
 # rows of the layout array
 (LAY_TEN, LAY_IDX_Z, LAY_IDX_V, LAY_TJ_ROWNNZ, LAY_TJ_ROWADR, LAY_TJ_COLIND, LAY_M_ROWNNZ, LAY_M_ROWADR, LAY_M_COLIND,
- LAY_ROOT_QADR, LAY_ROOT_DOFS, LAY_COLS, NLAY) = range(13)
+ LAY_ROOT_QADR, LAY_ROOT_DOFS, LAY_COLS, LAY_LEAD, NLAY) = range(14)
 # entries of row LAY_COLS: columns of the hydraulic drive inputs U and outputs O, entry of the globals S
-COL_U_ABIAS, COL_U_C0, COL_U_C1, COL_S_T0, COL_O_FNET = range(5)
+COL_U_ABIAS, COL_U_C0, COL_U_C1, COL_S_T0, COL_O_FNET, COL_U_C2 = range(6)
 
 
-def make_layout(ten, idx_z, idx_v, ten_J_csr, M_csr, root_qadr, root_dofs, cols):
+def make_layout(ten, idx_z, idx_v, ten_J_csr, M_csr, root_qadr, root_dofs, cols, lead_steps):
     """Pack the constant index arrays into one int64 array (NLAY, width), each row left-aligned (rest -1).
 
     Args:
         ten: (n,) cylinder tendon ids in drive order. idx_z, idx_v: (n,) rod position / velocity indices in the
             hydraulic state. ten_J_csr, M_csr: (rownnz, rowadr, colind) of MjData.ten_J and MjData.M (MjModel).
         root_qadr, root_dofs: (3,) qpos / dof addresses of the pelvis x, z, pitch.
-        cols: (U_ABIAS, U_C0, U_C1, S_T0, O_FNET) indices into the hydraulic U, S and output arrays.
+        cols: (U_ABIAS, U_C0, U_C1, S_T0, O_FNET, U_C2) indices into the hydraulic U, S and output arrays.
+        lead_steps: (n,) body steps over which each drive's planned acceleration is taken (its amplifier's
+            acceleration feed-forward time over the body step, rounded; 0: none, U_C2 stays 0).
     """
-    rows = [ten, idx_z, idx_v, *ten_J_csr, *M_csr, root_qadr, root_dofs, cols]
+    rows = [ten, idx_z, idx_v, *ten_J_csr, *M_csr, root_qadr, root_dofs, cols, lead_steps]
     lay = np.full((NLAY, max(len(r) for r in rows)), -1, dtype=np.int64)
     for i, r in enumerate(rows):
         lay[i, :len(r)] = r
@@ -170,13 +172,17 @@ def sync_rods(dt, k, settle, couple, t_hyd, have_prev, lay, ten_J, ten_length, t
         A: (n, n) mobility (1/kg). force: (n,) force applied now (N).
         y: hydraulic state (rod z, v). U: (n, NU) drive inputs. hA: (n, n) hydraulic mobility. S: hydraulic globals.
     The tendon accelerations are a0 = J qacc0 + Jdot qvel, Jdot by a backward difference over dt; the rods get
-    L'' = a0 + A (F - force) through U's acceleration bias a0 - A force.
+    L'' = a0 + A (F - force) through U's acceleration bias a0 - A force. A drive with an acceleration feed-forward
+    (LAY_LEAD m > 0) gets the planned acceleration over the next m steps, (rate(k + m) - rate(k)) / (m dt), in U_C2
+    (the rates of the table; a reference feedback writes rows k and k + 1 alike, so it leaves them as planned).
     """
     _tendon_rows(ten_J, lay, jac)
     n, nv = jac.shape
     u_abias = lay[LAY_COLS, COL_U_ABIAS]
     u_c0 = lay[LAY_COLS, COL_U_C0]
     u_c1 = lay[LAY_COLS, COL_U_C1]
+    u_c2 = lay[LAY_COLS, COL_U_C2]
+    k_end = ref_lengths.shape[0] - 2
     for i in range(n):
         s = 0.0
         sd = 0.0
@@ -197,7 +203,15 @@ def sync_rods(dt, k, settle, couple, t_hyd, have_prev, lay, ten_J, ten_length, t
             U[i, u_abias] = a0 - s
         l_ref = ref_lengths[k, i]
         U[i, u_c0] = l_ref - l_min[i]
-        U[i, u_c1] = 0.0 if settle else (ref_lengths[k + 1, i] - l_ref) / dt
+        rate = (ref_lengths[k + 1, i] - l_ref) / dt
+        U[i, u_c1] = 0.0 if settle else rate
+        m = lay[LAY_LEAD, i]
+        acc = 0.0
+        if m > 0 and not settle:
+            ka = min(k + m, k_end)
+            if ka > k:
+                acc = ((ref_lengths[ka + 1, i] - ref_lengths[ka, i]) / dt - rate) / ((ka - k) * dt)
+        U[i, u_c2] = acc
     S[lay[LAY_COLS, COL_S_T0]] = t_hyd
 
 

@@ -122,7 +122,7 @@ def _paper_standup(overrides, duration):
 def test_load_sensing_holds_a_posture_without_oscillation():
     """The paper's stand-up posture held (zero travel) under Table 3's loads with load sensing: after 0.5 s the
     supply stays within 5 bar peak to peak, at the law's requirement for holding, the largest load-bearing
-    pressure F / A plus the margin (the shoulder: 4230 N on 25 mm, 86 bar, + 20 bar), less the regulator's droop
+    pressure F / A plus the margin (the shoulder: 4230 N on 25 mm, 86 bar, + the margin), less the regulator's droop
     (at most 4 bar, docs/sources.md#pump-catalogue-data); the books close to round-off."""
     result = _paper_standup(['hydraulics.pressure_control="load_sensing"', "motion.standup_travel=0.0"], 1.5)
     assert result.error is None

@@ -272,3 +272,50 @@ def test_mass_conservation_with_open_makeup_valves():
         lhs = OG[M.OG_QPUMP] - O[:, M.O_QSUP].sum() - OG[M.OG_QREG] - OG[M.OG_QRELIEF]
         assert lhs == pytest.approx(p.supply.volume / p.supply.bulk_modulus * dydt[M.PS], rel=1e-10, abs=1e-16)
     assert opened >= 10  # the states did exercise open valves
+
+
+@pytest.mark.parametrize("valve_type", ["nozzle_flapper", DDV])
+def test_amplifier_feeds_forward_the_reference_acceleration(valve_type):
+    """Servo amplifier with the acceleration feed-forward (components.servo_amplifier): the demand current is
+    i_bias + k_on (K_p (z_ref - z) + K_vff (v_ref + T_a a_ref)), a_ref = -a w^2 sin(w t + ph) of the paper's sine
+    reference; T_a is the direct-drive valve's parameter (its own lag) and 0 for the paper's valve, whose
+    amplifier (Fig. 10) has none."""
+    hs = HydraulicSystem(valve_type=valve_type)
+    t_a = HydraulicParams().direct_drive.acceleration_feedforward if valve_type == DDV else 0.0
+    assert np.all(hs.D[:, M.D_TAFF] == t_a)
+    c0, amp, w, ph, t = 0.05, 4e-3, 2 * math.pi * 2.0, 0.3, 0.137
+    hs.set_reference(c0, amp=amp, omega=w, phase=ph, t0=0.0)
+    y = hs.rest_state()
+    _, O, _ = hs.evaluate(t, y)
+    z = y[[hs.drive_index(i, M.Z) for i in range(hs.n)]]
+    s, c = math.sin(w * t + ph), math.cos(w * t + ph)
+    D, U = hs.D, hs.U
+    i_d = U[:, M.U_IBIAS] + U[:, M.U_KPON] * (D[:, M.D_KP] * (c0 + amp * s - z)
+                                             + D[:, M.D_KVFF] * (amp * w * c - t_a * amp * w * w * s))
+    np.testing.assert_allclose(O[:, M.O_ID], np.clip(i_d, -D[:, M.D_ISAT], D[:, M.D_ISAT]), rtol=1e-12, atol=1e-15)
+
+
+def test_body_step_takes_the_planned_acceleration_over_the_lead():
+    """coupling_kernels.sync_rods: a drive with lead m body steps gets (rate(k + m) - rate(k)) / (m dt) of its
+    reference table in U_C2 (for a parabola L = L0 + c t^2 exactly 2 c), a drive without lead 0, and nothing while
+    settling."""
+    from exo_mj import coupling_kernels as K
+
+    n, nv, nt, dt, curv = 3, 2, 50, 5e-4, 0.8  # curv: m/s^2 / 2
+    tk = np.arange(nt) * dt
+    ref = np.ascontiguousarray(np.stack([0.3 + curv * tk**2] * n, axis=1))
+    lead = np.array([11, 0, 3], dtype=np.int64)
+    none = np.zeros(0, dtype=np.int64)
+    lay = K.make_layout(np.arange(n), np.arange(n), np.arange(n), (np.zeros(n, np.int64), np.zeros(n, np.int64), none),
+                        (np.zeros(nv, np.int64), np.zeros(nv, np.int64), none), np.arange(3), np.arange(3),
+                        (M.U_ABIAS, M.U_C0, M.U_C1, M.S_T0, M.O_FNET, M.U_C2), lead)
+    U = np.zeros((n, M.NU))
+    for k, settle in ((20, False), (45, False), (20, True)):
+        K.sync_rods(dt, k, settle, False, 0.0, False, lay, np.zeros(0), np.full(n, 0.35), np.zeros(n), np.zeros(nv),
+                    np.zeros(nv), np.full(n, 0.1), ref, np.zeros((n, nv)), np.zeros((n, nv)), np.zeros((n, n)),
+                    np.zeros(n), np.zeros(2 * n), U, np.zeros((n, n)), np.zeros(M.NS))
+        if settle:
+            assert not U[:, M.U_C2].any()
+            continue
+        assert U[1, M.U_C2] == 0.0
+        assert U[0, M.U_C2] == pytest.approx(2 * curv, rel=1e-9) and U[2, M.U_C2] == pytest.approx(2 * curv, rel=1e-9)

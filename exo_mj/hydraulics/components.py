@@ -38,12 +38,12 @@ from numba import njit
 from exo_mj.hydraulics.layout import (
     D_AA, D_AB, D_ANHD, D_AS, D_BA, D_BS, D_BSTOP, D_BV, D_CARM, D_CL, D_CLEAK, D_CS, D_EPSH, D_EPSX, D_FC, D_FCS,
     D_H0, D_IN, D_ISAT, D_JA, D_KAP, D_KC, D_KFF, D_KFSTOP, D_KP, D_KSSTOP, D_KSTOP, D_KT, D_KV, D_KVFF, D_KW, D_L,
-    D_LF, D_LOC, D_MS, D_PREF, D_R, D_STROKE, D_TAUC, D_TAUV, D_U0, D_V0A, D_V0B, D_VC, D_VF, D_XRATED, D_XSTOP,
+    D_LF, D_LOC, D_MS, D_PREF, D_R, D_STROKE, D_TAFF, D_TAUC, D_TAUV, D_U0, D_V0A, D_V0B, D_VC, D_VF, D_XRATED, D_XSTOP,
     G_AUY, G_BETALINE, G_BR, G_BUY, G_CR, G_CUY, G_EPSR, G_FR, G_GMAX, G_KBLEED, G_KR, G_KRELIEF, G_KSTOPR, G_KSTOPY,
     G_LAPR, G_MKCRACK, G_MKFULL, G_MKK, G_P0UY, G_PCAV, G_PLEAK, G_PPO, G_PRELIEF, G_PRFULL, G_PRK, G_PRSET, G_QGEO,
     G_RSW, G_VLINE, G_VUY,
     G_XRSTOP, G_YMAX, ND, NDRV, NPUMP, NU,
-    O_FROD, S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
+    O_FROD, S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_C2, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
 
 INLINE = {"cache": True, "inline": "always"}
 
@@ -54,10 +54,11 @@ R_Y = R_U + NU  # first row of the drive states (R_Y + I_, ..., R_Y + V)
 R_F = R_Y + NDRV  # first row of their rates
 # intermediate quantities of one evaluation: reference position (m) and velocity (m/s), external load (N), demand
 # current (A), net rod force (N), supply and pilot flow (m^3/s), pilot loss and compression power (W), pressure and
-# friction force (N), the four edge flows, the leakage (m^3/s), the chamber volumes (m^3)
+# friction force (N), the four edge flows, the leakage (m^3/s), the chamber volumes (m^3), reference acceleration
+# (m/s^2)
 (R_ZREF, R_VREF, R_LOAD, R_ID, R_FROD, R_QSUP, R_QPILOT, R_PPILOT, R_PCOMPP, R_FP, R_FFR,
- R_QPA, R_QAT, R_QPB, R_QBT, R_QLEAK, R_VA, R_VB) = range(R_F + NDRV, R_F + NDRV + 18)
-NROW = R_VB + 1
+ R_QPA, R_QAT, R_QPB, R_QBT, R_QLEAK, R_VA, R_VB, R_AREF) = range(R_F + NDRV, R_F + NDRV + 19)
+NROW = R_AREF + 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -131,15 +132,17 @@ def reference(t, t0, par):
 @njit(**INLINE)
 def amplifier_par(X, j):
     return (X[j + W * (R_U + U_IBIAS)], X[j + W * (R_U + U_KPON)], X[j + W * D_KP], X[j + W * D_KVFF],
-            X[j + W * D_ISAT])
+            X[j + W * D_ISAT], X[j + W * D_TAFF], X[j + W * R_AREF])
 
 
 @njit(**INLINE)
 def servo_amplifier(z, zref, vref, par):
     """Servo amplifier of the position loop (paper Fig. 10): reference minus measured rod position -> current,
-    i_d = sat(i_bias + k_on (K_p (z_ref - z) + K_vff v_ref), +-i_sat) (A). par: amplifier_par."""
-    i_bias, k_on, kp, kvff, isat = par
-    i_d = i_bias + k_on * (kp * (zref - z) + kvff * vref)
+    i_d = sat(i_bias + k_on (K_p (z_ref - z) + K_vff (v_ref + T_a a_ref)), +-i_sat) (A). T_a (s): the acceleration
+    feed-forward as a lead time (0 in the paper's amplifier; with T_a = 0 the term is exactly zero), a_ref (m/s^2)
+    the reference's acceleration (row R_AREF). par: amplifier_par."""
+    i_bias, k_on, kp, kvff, isat, t_acc, aref = par
+    i_d = i_bias + k_on * (kp * (zref - z) + kvff * (vref + t_acc * aref))
     return min(max(i_d, -isat), isat)
 
 

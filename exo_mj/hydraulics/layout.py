@@ -51,14 +51,15 @@ DRIVE_PRESSURES = (PY1, PY2, PA, PB)
 # reduced valve: time constant at the reference pressure, reference pressure, rated stroke, rated current
 # cylinder (2.6), (3.1): areas A/B, dead volumes A/B, stroke, viscous and Coulomb friction, friction velocity,
 #   leakage, end-stop stiffness and damping
-# amplifier (Fig. 10): position gain, velocity feed-forward gain, current saturation
+# amplifier (Fig. 10): position gain, velocity feed-forward gain, current saturation; acceleration feed-forward as a
+#   lead time (s; 0 in the paper's amplifier, the valve type's pack sets it)
 # valve-type block: NVT parameters that a valve type other than the nozzle-flapper reads in its own way (its pack
 #   function in exo_mj.hydraulics.valves writes them, its component names them)
 (D_R, D_L, D_CL, D_TAUC, D_KT, D_CARM, D_JA, D_BA, D_LF, D_LOC, D_KW, D_ANHD, D_KFSTOP,
  D_KAP, D_KC, D_H0, D_EPSH, D_VC, D_AS, D_MS, D_BS, D_CS, D_FCS, D_XSTOP, D_KSSTOP,
  D_KV, D_U0, D_EPSX, D_KFF, D_TAUV, D_PREF, D_XRATED, D_IN,
  D_AA, D_AB, D_V0A, D_V0B, D_STROKE, D_BV, D_FC, D_VF, D_CLEAK, D_KSTOP, D_BSTOP,
- D_KP, D_KVFF, D_ISAT, D_VT, ND) = (*range(48), 47 + 8)
+ D_KP, D_KVFF, D_ISAT, D_TAFF, D_VT, ND) = (*range(49), 48 + 8)
 NVT = ND - D_VT
 
 # --- global inputs S[...] (may change between body steps) -----------------------------------------------------
@@ -69,8 +70,9 @@ S_PSET, S_T0, S_QLOAD, NS = 0, 1, 2, 3
 # --- per-drive inputs U[i, ...] -------------------------------------------------------------------------------
 # reference z_ref(t) = c0 + c1 (t - t0) + a sin(w t + ph); load P_eo(t) = l0 + l1 (t - t0) + la sin(lw t + lph);
 # U_ABIAS: rod acceleration bias (m/s^2); U_IBIAS: bias current (A); U_KPON: gain factor of the position loop (1 closes
-# it at its design gains, 0 opens it; the load-sensing law's flow compensation scales it)
-(U_C0, U_C1, U_A, U_W, U_PH, U_L0, U_L1, U_LA, U_LW, U_LPH, U_ABIAS, U_IBIAS, U_KPON, NU) = range(14)
+# it at its design gains, 0 opens it; the load-sensing law's flow compensation scales it); U_C2: the reference's
+# acceleration beyond its sine part (m/s^2, fed forward only: body runs set it from the planned table, 0 elsewhere)
+(U_C0, U_C1, U_A, U_W, U_PH, U_L0, U_L1, U_LA, U_LW, U_LPH, U_ABIAS, U_IBIAS, U_KPON, U_C2, NU) = range(15)
 
 # --- per-drive outputs O[i, ...] ------------------------------------------------------------------------------
 # forces (N): net force on the body, pressure force, friction, net force in the rod equation; flows (m^3/s):

@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sign, spos, ssqrt: re-exported)
-    NROW, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB,
+    NROW, R_AREF, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB, R_U,
     R_QPILOT, R_QSUP, R_VA, R_VB, R_VREF, R_Y, R_ZREF, W, amplifier_par, armature, armature_par, chambers_par, coil,
     coil_par, control_chamber, control_piston, cylinder_chambers, edges_par, external_load, floor_rate, load_par,
     makeup_par, makeup_valves, metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, port_relief_par,
@@ -46,8 +46,8 @@ from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sig
     servo_amplifier, smooth_sign, spool, spool_par, spos, ssqrt, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
-    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PRV, G_PT, G_VALVE,
-    G_VLINE,
+    D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PRV, G_PT,
+    G_VALVE, G_VLINE,
     I_, NDRV, NPUMP, O_FFRIC, O_FNET, O_FP, O_FROD, O_ID, O_PAT, O_PBT, O_PCOMP, O_PFRIC, O_PLEAK, O_PMU, O_PPA, O_PPB,
     O_PPILOT, O_PPR, O_PUSE, O_PUSEPOS, O_QA, O_QB, O_QMUA, O_QMUB, O_QPRA, O_QPRB,
     O_QPILOT, O_QSUP, O_VREF, O_ZREF, OG_GAMMA, OG_PCOMPREG, OG_PCOMPSUP, OG_PLOAD, OG_PPUMP,
@@ -186,6 +186,7 @@ def _gather(t, t0, y, X, o, i0, m, nl):
         for k in range(NDRV):
             X[j + W * (R_Y + k)] = y[b + k]
         zref, vref, amp, w, arg = reference(t, t0, reference_par(X, j))
+        aref = X[j + W * (R_U + U_C2)]
         if amp != 0.0:
             if arg != last:  # drives with the same frequency and phase share the sine
                 s = math.sin(arg)
@@ -193,8 +194,10 @@ def _gather(t, t0, y, X, o, i0, m, nl):
                 last = arg
             zref += amp * s
             vref += amp * w * c
+            aref -= amp * w * w * s
         X[j + W * R_ZREF] = zref
         X[j + W * R_VREF] = vref
+        X[j + W * R_AREF] = aref
         X[j + W * R_LOAD] = external_load(t, t0, load_par(X, j))
 
 

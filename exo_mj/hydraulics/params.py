@@ -213,6 +213,10 @@ class DirectDriveValve:
                                 "2e5 N/m, the flow-force droop of [valve] at rated flow (D)", "K_x", hi=1e8)
     velocity_gain: float = _nonneg(40.0, "A s/m", "docs/sources.md#direct-drive-valve: fitted to the 12 ms "
                                    "0-100 % step (D)", "K_d", hi=1e6)
+    acceleration_feedforward: float = _nonneg(5.7e-3, "s", "docs/sources.md#direct-drive-valve: the valve's own "
+                                              "lag, t63 of its 0-100 % step at 210 bar (D)",
+                                              "T_a: the servo amplifier's acceleration feed-forward as a lead time, "
+                                              "i_d += K_vff T_a a_ref (the amplifier fitted with this valve)", hi=0.1)
 
 
 def _cyl(joint_type, coulomb, viscous, source):

@@ -18,7 +18,8 @@ Units: SI (A, m, m/s, N, kg, s).
 
 from numba import njit
 
-from exo_mj.hydraulics.layout import (D_IN, D_KFF, D_KSSTOP, D_VT, D_XRATED, D_XSTOP, OMG, PHI, PY1, PY2)
+from exo_mj.hydraulics.layout import (D_IN, D_KFF, D_KSSTOP, D_TAFF, D_VT, D_XRATED, D_XSTOP, OMG, PHI, PY1,
+                                      PY2)
 
 # the direct-drive parameters in the valve-type block of the drive matrix D (offsets from D_VT)
 DD_MASS, DD_SPRING, DD_DAMPING, DD_FORCE, DD_IMAX, DD_TAUI, DD_KX, DD_KD, NDD = range(9)
@@ -28,8 +29,11 @@ FROZEN = (PHI, OMG, PY1, PY2)
 
 def pack(params, row):
     """Write the direct-drive parameters of ``params`` (:class:`~exo_mj.hydraulics.params.HydraulicParams`) into
-    the valve-type block of one drive row of D."""
+    the valve-type block of one drive row of D, and the amplifier's acceleration feed-forward that comes with this
+    valve (D_TAFF: the valve lags the demand by ~6 ms, twice the two-stage valve's; the lead cancels that lag on the
+    planned motion)."""
     v = params.direct_drive
+    row[D_TAFF] = v.acceleration_feedforward
     b = D_VT
     row[b + DD_MASS] = v.moving_mass
     row[b + DD_SPRING] = v.centering_spring
