@@ -155,9 +155,9 @@ class Hydraulics(_Section):
     load_signal: str = key("port_pressures", doc="load_sensing: the measured load, pressure transducers at the "
                            "cylinder ports or a load detector (the force of each cylinder)", choices=_load_signals)
     load_margin: float = key(10e5, "Pa", 0.0, 100e5, "load_sensing: margin above the highest required supply "
-                             "(docs/pressure-control.md#margin)", lo_open=False)
+                             "(docs/pressure-control.md#peak-hold-preview-and-margin)", lo_open=False)
     load_decay_time: float = key(0.03, "s", 0.0, 10.0, "load_sensing: decay time constant of the peak hold "
-                                 "(docs/pressure-control.md#peak-hold)")
+                                 "(docs/pressure-control.md#peak-hold-preview-and-margin)")
     load_preview: float = key(0.06, "s", 0.0, 1.0, "load_sensing: feed-forward look-ahead along the planned "
                               "reference (0: none)", lo_open=False)
     load_valve_opening: float = key(0.85, "-", 0.0, 1.0, "load_sensing: fraction of the rated stroke at which a "
