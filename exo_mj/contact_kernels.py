@@ -74,10 +74,16 @@ def replay_contacts(adr, lay, words, ints, arena_f, arena_i, f6, f6_adr, qpos, q
     contact frame), and the world (x, z) of joint ``anchor_joint``'s anchor. Returns -1, else the first sample
     with more than MAX_CONTACTS contacts or whose contacts lie outside the arena."""
     for k in range(qpos.shape[0]):
-        d_qpos[:] = qpos[k]
-        d_qvel[:] = qvel[k]
-        d_ctrl[:ctrl.shape[1]] = ctrl[k]
-        d_qfrc_applied[:] = 0.0
+        # element loops, not slice assignments: numba compiles a slice assignment's shape check with its error
+        # message, ~6 s of CPU for these four lines
+        for j in range(qpos.shape[1]):
+            d_qpos[j] = qpos[k, j]
+        for j in range(qvel.shape[1]):
+            d_qvel[j] = qvel[k, j]
+        for j in range(ctrl.shape[1]):
+            d_ctrl[j] = ctrl[k, j]
+        for j in range(d_qfrc_applied.size):
+            d_qfrc_applied[j] = 0.0
         for j in range(applied_dofs.size):
             d_qfrc_applied[applied_dofs[j]] = applied[k, j]
         _mj_forward(adr[0], adr[1])

@@ -55,6 +55,12 @@ from exo_mj.hydraulics.layout import (
     VR, VS, VY, XR, XS, Y, Z)
 from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled on its own, called (see there)
 
+# rhs_lanes' ``outputs`` flag as its callers pass it: FLAG[1] / FLAG[0], a value read at run time, not the literal
+# True / False. numba compiles a function once per literal argument value, and rhs_lanes takes ~20 s of CPU to
+# compile; the flag only selects the scalar output passes, so the branch costs nothing measurable.
+FLAG = np.array([False, True])
+ON, OFF = 1, 0
+
 # The fastmath flags of the right-hand side and of the integrators' inner loops (the components inline into
 # rhs_lanes and compile with its flags).
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
@@ -75,7 +81,7 @@ def rhs(t, y, G, S, D, U, A, dydt, O, OG):
         D: drive parameters (n, ND). U: drive inputs (n, NU). A: rod mobility matrix (n, n) in 1/kg.
         dydt: output derivative (6 + 11 n,). O: drive outputs (n, NO). OG: global outputs (NOG,).
     """
-    return rhs_core(t, y, G, S, D, U, A, dydt, O, OG, True)
+    return rhs_core(t, y, G, S, D, U, A, dydt, O, OG, FLAG[ON])
 
 
 @njit(cache=True)

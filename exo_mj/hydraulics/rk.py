@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import DRIVE_PRESSURES, G_PCAV, NDRV, NO, NOG, NPUMP, PS, PUY
-from exo_mj.hydraulics.model import FASTMATH, lane_block_size, pack_lanes, rhs_lanes
+from exo_mj.hydraulics.model import FASTMATH, FLAG, ON, lane_block_size, pack_lanes, rhs_lanes
 
 
 @njit(cache=True)
@@ -95,19 +95,19 @@ def advance_rk4(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d,
     X = np.empty(lane_block_size(n))  # D and U in the lane block of model.rhs_lanes, once per call
     pack_lanes(D, U, X)
     for s in range(nsub):
-        rhs_lanes(t, y, G, S, D, U, A, k1, O, OG, True, X)
+        rhs_lanes(t, y, G, S, D, U, A, k1, O, OG, FLAG[ON], X)
         accumulate(h / 6.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + 0.5 * h * k1[k]
-        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k2, O, OG, True, X)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k2, O, OG, FLAG[ON], X)
         accumulate(h / 3.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + 0.5 * h * k2[k]
-        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k3, O, OG, True, X)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k3, O, OG, FLAG[ON], X)
         accumulate(h / 3.0, O, OG, avg, avg_g)
         for k in range(ns):
             yt[k] = y[k] + h * k3[k]
-        rhs_lanes(t + h, yt, G, S, D, U, A, k4, O, OG, True, X)
+        rhs_lanes(t + h, yt, G, S, D, U, A, k4, O, OG, FLAG[ON], X)
         accumulate(h / 6.0, O, OG, avg, avg_g)
         for k in range(ns):
             y[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
@@ -151,19 +151,19 @@ def advance_merson(t, y, t_end, h, hmax, rtol, atol, G, S, D, U, A, work, O, OG,
         if t + h >= t_end:
             h = t_end - t
             last = True
-        rhs_lanes(t, y, G, S, D, U, A, k1, O1, OG1, True, X)
+        rhs_lanes(t, y, G, S, D, U, A, k1, O1, OG1, FLAG[ON], X)
         for k in range(ns):
             yt[k] = y[k] + h / 3.0 * k1[k]
-        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k2, O, OG, True, X)
+        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k2, O, OG, FLAG[ON], X)
         for k in range(ns):
             yt[k] = y[k] + h / 6.0 * (k1[k] + k2[k])
-        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k3, O, OG, True, X)
+        rhs_lanes(t + h / 3.0, yt, G, S, D, U, A, k3, O, OG, FLAG[ON], X)
         for k in range(ns):
             yt[k] = y[k] + h / 8.0 * (k1[k] + 3.0 * k3[k])
-        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k4, O4, OG4, True, X)
+        rhs_lanes(t + 0.5 * h, yt, G, S, D, U, A, k4, O4, OG4, FLAG[ON], X)
         for k in range(ns):
             yt[k] = y[k] + h / 2.0 * (k1[k] - 3.0 * k3[k] + 4.0 * k4[k])
-        rhs_lanes(t + h, yt, G, S, D, U, A, k5, O, OG, True, X)
+        rhs_lanes(t + h, yt, G, S, D, U, A, k5, O, OG, FLAG[ON], X)
         stats[2] += 5
         err = 0.0
         for k in range(ns):

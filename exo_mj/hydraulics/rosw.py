@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import I_, NDRV, NPUMP, O_FROD, OMG, PHI, PS, PUY, G_PCAV, V, VR, VS, VY, XR, Y
-from exo_mj.hydraulics.model import FASTMATH, lane_block_size, pack_lanes, rhs_lanes
+from exo_mj.hydraulics.model import FASTMATH, FLAG, OFF, ON, lane_block_size, pack_lanes, rhs_lanes
 from exo_mj.hydraulics.rk import accumulate, all_finite, clamp_pressures, finish
 
 FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
@@ -45,7 +45,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
     ns = y.shape[0]
     X = np.empty(lane_block_size(n))  # D and U in the lane block, once for the 13 evaluations
     pack_lanes(D, U, X)
-    rhs_lanes(t, y, G, S, D, U, A, f0, O, OG, False, X)
+    rhs_lanes(t, y, G, S, D, U, A, f0, O, OG, FLAG[OFF], X)
     frod0 = np.empty(n)  # 10 doubles once per Jacobian, not per sub-step
     for i in range(n):
         frod0[i] = O[i, O_FROD]
@@ -53,7 +53,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
         yp[k] = y[k]
     dlt = FD_REL * max(abs(y[PS]), scale[PS])
     yp[PS] = y[PS] + dlt
-    rhs_lanes(t, yp, G, S, D, U, A, fp, O, OG, False, X)
+    rhs_lanes(t, yp, G, S, D, U, A, fp, O, OG, FLAG[OFF], X)
     yp[PS] = y[PS]
     for r in range(NPUMP):
         Jp[r, PS] = (fp[r] - f0[r]) / dlt
@@ -74,7 +74,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
             b = NPUMP + NDRV * i
             dl[i] = FD_REL * max(abs(y[b + c]), scale[b + c])
             yp[b + c] = y[b + c] + dl[i]
-        rhs_lanes(t, yp, G, S, D, U, A, fp, O, OG, False, X)
+        rhs_lanes(t, yp, G, S, D, U, A, fp, O, OG, FLAG[OFF], X)
         if pc >= 0:
             yp[pc] = y[pc]
             for r in range(NPUMP):
@@ -249,7 +249,7 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     pcav = G[G_PCAV]
     X = np.empty(lane_block_size(n))  # D and U in the lane block, once per call (they do not change within it)
     pack_lanes(D, U, X)
-    rhs_lanes(t, y, G, S, D, U, A, f, O, OG, True, X)
+    rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
     accumulate(0.5 * h, O, OG, avg, avg_g)
     for s in range(nsub):
         for k in range(ns):
@@ -257,19 +257,19 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
         _solve_w(gh, Wp, Wd, Jc, u0, tmp)
         for k in range(ns):
             yt[k] = y[k] + a10 * u0[k]
-        rhs_lanes(t + t1, yt, G, S, D, U, A, f, O, OG, False, X)
+        rhs_lanes(t + t1, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
         for k in range(ns):
             u1[k] = gh * f[k] + c10 * u0[k]
         _solve_w(gh, Wp, Wd, Jc, u1, tmp)
         for k in range(ns):
             yt[k] = y[k] + a20 * u0[k] + a21 * u1[k]
-        rhs_lanes(t + t2, yt, G, S, D, U, A, f, O, OG, False, X)
+        rhs_lanes(t + t2, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
         for k in range(ns):
             u2[k] = gh * f[k] + c20 * u0[k] + c21 * u1[k]
         _solve_w(gh, Wp, Wd, Jc, u2, tmp)
         for k in range(ns):
             yt[k] = y[k] + a30 * u0[k] + a31 * u1[k] + a32 * u2[k]
-        rhs_lanes(t + t3, yt, G, S, D, U, A, f, O, OG, False, X)
+        rhs_lanes(t + t3, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
         for k in range(ns):
             u3[k] = gh * f[k] + c30 * u0[k] + c31 * u1[k] + c32 * u2[k]
         _solve_w(gh, Wp, Wd, Jc, u3, tmp)
@@ -279,7 +279,7 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
         clamp_pressures(y, n, pcav, clamps)
         if not all_finite(y):
             return t, 1
-        rhs_lanes(t, y, G, S, D, U, A, f, O, OG, True, X)
+        rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
         accumulate(0.5 * h if s == nsub - 1 else h, O, OG, avg, avg_g)
     finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
     return t, 0
