@@ -13,12 +13,14 @@ docs/sources.md#balance-planning):
 * hip strategy: the pelvis (trunk) pitch error against the plan, e_p = pitch - pitch_ref (rad), and its rate, turn
   the hips of the stance legs: delta_hip = -w_i (K_p e_p + D_p e_p'), rotating the trunk back toward its planned
   pitch about the stance hip.
-* pelvis-path strategy: the pelvis pose error against the planned pelvis path in the world, e = (x, z, pitch) -
-  (x, z, pitch)_ref (m, m, rad; what an inertial unit with leg odometry measures), and its rate move the hip, knee
-  and ankle of each foot on the floor by delta_q_i = -v_i J_i^+ (K_s e + D_s e') (rad), v_i = min(2 w_i, 1) (each leg
+* pelvis-path strategy: the pelvis position error against the planned pelvis path in the world, e = (x, z) -
+  (x, z)_ref (m; what an inertial unit with leg odometry measures), and its rate move the hip, knee and ankle of
+  each foot on the floor by delta_q_i = -v_i J_i^+ (K_s e + D_s e', 0) (rad; the pelvis moved, not turned: its
+  pitch is the hip strategy's), v_i = min(2 w_i, 1) (each leg
   on the floor moves the pelvis by the whole command, the two of a double support in parallel), J_i (3 x 3) the pose
   per joint angle of leg i with its foot held (d pose / d(hip, knee, ankle) at the reference posture; J^+ its
-  damped inverse, DAMP_POSE). With stiff position servos this commands the pelvis by -K_s e: the steady departure
+  damped inverse, DAMP_POSE); the command is low-passed (POSE_FILTER_S). With stiff position servos this commands
+  the pelvis by -K_s e: the steady departure
   of the body from the plan (the servos' load and velocity errors summed over the chain, a foot placed off the plan)
   falls to 1 / (1 + K_s) of what it would be. This is what pulls the body back onto the path the world spring is
   anchored to (docs/balance.md#the-pelvis-path-feedback).
@@ -44,6 +46,8 @@ from exo_mj import constants as C
 ON_FLOOR_M = 2e-3  # m, a reference foot whose lowest corner is this low is on the floor
 BLEND_S = 0.05  # s, the stance shares are smoothed over this time (a double support blends the legs)
 RATE_FILTER_S = 0.01  # s, time constant of the centre-of-mass rate estimate
+POSE_FILTER_S = 0.02  # s, first-order low-pass of the pelvis-path command (unfiltered, the stand-up rings at 50 Hz
+# with the servo-hydraulics and its result depends on the body step; docs/balance.md#the-pelvis-path-feedback)
 DAMP_POSE = 0.05  # m/rad, damping of the pose Jacobian's inverse (a straight knee leaves the leg's length singular)
 
 
@@ -169,8 +173,9 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     lim = np.asarray(length_range, float) + np.array([1e-3, -1e-3])
     idx = np.array([ankle[0], ankle[1], hip[0], hip[1], feet[0], feet[1], pitch_q, pitch_v, knee[0], knee[1],
                     *root_q, *root_v], np.int64)
-    g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), *gains[4:]], float)
-    state = np.zeros(4)  # previous (com - stance foot) x, its filtered rate, started flag, spare
+    g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), *gains[4:], np.exp(-dt / POSE_FILTER_S)],
+                 float)
+    state = np.zeros(7)  # previous (com - stance foot) x, its filtered rate, started flag, spare, pose command (3)
     lengths0 = np.array(ref.lengths, float, order="C")
     args = (lengths0, np.ascontiguousarray(arms), np.ascontiguousarray(share), com_ref, com_rate_ref,
             np.ascontiguousarray(foot_ref), np.ascontiguousarray(foot_rate_ref), pitch_ref, pitch_rate_ref,
@@ -205,9 +210,16 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
     u_ankle = -(g[0] * e_x + g[1] * e_v)
     u_hip = -(g[2] * e_p + g[3] * e_w)
     # the pelvis-path strategy: the commanded pelvis pose change -(K_s e + D_s e') (m, m, rad)
-    dp0 = -(g[6] * (qpos[idx[10]] - pose_ref[k, 0]) + g[7] * (qvel[idx[13]] - pose_rate_ref[k, 0]))
-    dp1 = -(g[6] * (qpos[idx[11]] - pose_ref[k, 1]) + g[7] * (qvel[idx[14]] - pose_rate_ref[k, 1]))
-    dp2 = -(g[6] * (qpos[idx[12]] - pose_ref[k, 2]) + g[7] * (qvel[idx[15]] - pose_rate_ref[k, 2]))
+    # (m, m, rad), low-passed with POSE_FILTER_S (exact discretisation of the first-order lag: the same filter at
+    # any body step)
+    # x and z only: the pitch is the hip strategy's (fed back through the hips as well, K_s = 1.5 on the pitch made
+    # the stand-up ring at 52 Hz); the legs move the pelvis without turning it
+    for i in range(2):
+        raw = -(g[6] * (qpos[idx[10 + i]] - pose_ref[k, i]) + g[7] * (qvel[idx[13 + i]] - pose_rate_ref[k, i]))
+        state[4 + i] = g[8] * state[4 + i] + (1.0 - g[8]) * raw
+    dp0 = state[4]
+    dp1 = state[5]
+    dp2 = 0.0
     n = ref_lengths.shape[0]
     for side in range(2):
         w = share[k, side]

@@ -192,10 +192,10 @@ class Balance(_Section):
     hip_pitch_rate_gain: float = key(0.0, "rad s/rad", 0.0, 1.0, "hip strategy: per rad/s of pelvis pitch rate "
                                      "error", lo_open=False)
     pelvis_path_gain: float = key(0.0, "1", 0.0, 20.0, "pelvis-path strategy: commanded pelvis pose change per unit "
-                                  "of pose error against the planned pelvis path (x, z, pitch), through the hip, knee "
+                                  "of position error against the planned pelvis path (x, z), through the hip, knee "
                                   "and ankle of the feet on the floor (docs/balance.md#the-pelvis-path-feedback)",
                                   lo_open=False)
-    pelvis_path_rate_gain: float = key(0.0, "s", 0.0, 1.0, "pelvis-path strategy: per unit of pose rate error",
+    pelvis_path_rate_gain: float = key(0.0, "s", 0.0, 1.0, "pelvis-path strategy: per unit of position rate error",
                                        lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
 

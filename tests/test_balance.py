@@ -158,7 +158,7 @@ def test_pelvis_path_feedback_moves_the_pelvis_back(model):
     """The pelvis-path strategy: with the measured state on the plan it writes the planned lengths; a pelvis found
     e ahead of its planned path turns hip, knee and ankle of each leg on the floor so that, by the forward
     kinematics with the foot held, the pelvis moves back by K_s e (x) and stays put in z and pitch, up to what the
-    damped inverse leaves undone."""
+    damped inverse leaves undone, once the command's first-order low-pass has settled."""
     dt = 0.002
     ref = motion.standup(model, dt, 0.1)
     K = 1.5
@@ -180,6 +180,13 @@ def test_pelvis_path_feedback_moves_the_pelvis_back(model):
     q[root_q[0]] += e
     fb.kernel(k, False, dt, q, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
     arms = fb.args[1]
+    # the command is low-passed: after one step the first-order lag has passed 1 - exp(-dt / tau) of it ...
+    i = C.CYLINDERS.index("left_knee_cyl")
+    first = lengths[k, i] - ref.lengths[k, i]
+    for _ in range(400):  # ... and after 400 steps (0.8 s = 40 tau) all of it
+        fb.kernel(k, False, dt, q, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
+    assert first == pytest.approx((1 - math.exp(-dt / balance_feedback.POSE_FILTER_S))
+                                  * (lengths[k, i] - ref.lengths[k, i]), rel=1e-9)
     feet = [model.body(f"{s}_foot").id for s in C.SIDES]
 
     def rel(qq, foot):
