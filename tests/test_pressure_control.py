@@ -190,12 +190,12 @@ def _tracking(result, skip=0.2):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("valve, limit", [("nozzle_flapper", 0.45), ("direct_drive", 0.40)])
+@pytest.mark.parametrize("valve, limit", [("nozzle_flapper", 0.45), ("direct_drive", 0.35)])
 def test_stand_up_pump_energy_with_load_sensing(valve, limit):
     """The default stand-up (docs/pressure-control.md#figures): load sensing needs at most 0.45 of the pump energy
-    of the constant 210 bar run with the nozzle-flapper valve (issue 11's target; measured 0.416 at 049ffe7, 0.424 at
-    8a6a610) and 0.40 with the direct-drive valve (measured 0.370, 0.377; the issue's 0.35 is not reached, see the figures), tracking within 2 mm RMS
-    and 5 mm at worst after the first 0.2 s, no pilot loss with the direct drive."""
+    of the constant 210 bar run with the nozzle-flapper valve and 0.35 with the direct-drive valve (issue 11's
+    targets; measured 0.389 and 0.345 at 37ebe13), tracking within 2 mm RMS and 5 mm at worst after the first
+    0.2 s, no pilot loss with the direct drive."""
     base = _run("scenarios/standup.toml", [])
     ls = _run("scenarios/standup.toml", ['hydraulics.pressure_control="load_sensing"',
                                           f'hydraulics.valve_type="{valve}"'])
