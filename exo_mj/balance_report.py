@@ -6,8 +6,9 @@ of the whole system (wearer + exoskeleton + hydraulics + payload): the exoskelet
 turned to the convention of the gait literature (internal moments, extensor and plantarflexor positive) and binned
 over the gait phase of each leg (the right leg half a cycle later), the start-up ramp left out.
 
-Usage: ``python -m exo_mj.balance_report RUN_DIR [MOMENTS.png [GROUND.png]]``: prints the table, writes the
-figures (moments beside Winter's; the ground reactions, ZMP and support polygon over time).
+Usage: ``python -m exo_mj.balance_report RUN_DIR [MOMENTS.png [GROUND.png]]``: prints the table, the departure from
+the planned pelvis path and, with the world spring on, where in the cycle it pulls; writes the figures (moments
+beside Winter's; the ground reactions, ZMP and support polygon over time).
 """
 
 from __future__ import annotations
@@ -80,6 +81,34 @@ def compare(run):
         peak = float((sign * mom[jt][win]).max())
         rows.append((label, (a, b), rng, peak))
     return rows
+
+
+def spring_by_phase(run, bins=10):
+    """Where the world spring pulls (docs/balance.md#where-the-spring-pulls): (walk, rows), rows (from, to, mean x,
+    largest |x|, mean z, largest |z|) of the spring force (N, channels ``balance_force_x``, ``_z``) per bin of the
+    half cycle (fraction of the cycle from a heel strike; both steps alike, after the start ramp) in a walk
+    (walk True), per bin of the run's time (s) otherwise. None when the spring is off."""
+    from exo_mj import motion
+    from exo_mj import scenario as scn
+
+    fx, fz = run.channel("balance_force_x"), run.channel("balance_force_z")
+    if not (np.any(fx) or np.any(fz)):
+        return None
+    sc = scn.load(run.path / "scenario.toml")
+    t = run.time
+    if sc.mode == "walk":
+        m = sc.motion
+        ph = ((motion.gait_time(t, m.start_ramp) + m.start_phase * m.stride_time) / m.stride_time) % 0.5
+        x, keep, edges = ph, t >= m.start_ramp, np.linspace(0.0, 0.5, bins + 1)
+    else:
+        x, keep, edges = t, np.ones(t.size, bool), np.linspace(t[0], t[-1] + 1e-12, bins + 1)
+    rows = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        sel = keep & (x >= a) & (x < b)
+        if sel.any():
+            rows.append((float(a), float(b), float(fx[sel].mean()), float(np.abs(fx[sel]).max()),
+                         float(fz[sel].mean()), float(np.abs(fz[sel]).max())))
+    return sc.mode == "walk", rows
 
 
 def figure(run, path):
@@ -157,6 +186,13 @@ def main(argv=None):
         print(f"{label:22s} {100 * a:3.0f}-{100 * b:3.0f} %  Winter {lo:.1f}-{hi:.1f}  this run {peak:5.2f} N m/kg")
     pitch, dx = plan_departure(run)
     print(f"departure from the planned pelvis path: pitch RMS {pitch:.3f} rad, largest x {dx:.3f} m")
+    spring = spring_by_phase(run)
+    if spring:
+        walk, rows = spring
+        unit, scale = ("% of the cycle from a heel strike", 100.0) if walk else ("s", 1.0)
+        print(f"world spring force (N) per bin ({unit}): mean x, largest |x|, mean z, largest |z|")
+        for a, b, mx, px, mz, pz in rows:
+            print(f"  {scale * a:5.1f}-{scale * b:5.1f}  {mx:7.1f} {px:7.1f} {mz:7.1f} {pz:7.1f}")
     if len(argv) > 1:
         print(figure(run, argv[1]))
     if len(argv) > 2:
