@@ -144,9 +144,11 @@ def test_planned_walk_keeps_its_contacts(model, plan_corners):
         assert lo < a.min() and a.max() < hi
 
 
-@pytest.mark.xfail(reason="known: the heel-strike residual is not met at the solver's evaluation limit; the swing "
-                   "heel reaches the floor 0.8 % of the cycle early and the plan takes it 6.7 mm below the stance "
-                   "sole", strict=True)
+@pytest.mark.xfail(reason="known: the heel-strike residuals are not met at the solver's evaluation limit (the ZMP "
+                   "terms dominate the cost): the planner's model takes the swing heel to the sole's level at 49.2 % "
+                   "and 5.9 mm below it at heel strike, and the exported spline bridges the 24 mrad jump of the "
+                   "stance / trailing ankle at heel strike within its last 3.75 ms (7.0 mm); docs/balance.md",
+                   strict=True)
 def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
     """The swing heel stays above the stance sole until the heel strike at 50 %."""
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
