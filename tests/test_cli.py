@@ -124,11 +124,14 @@ def test_existing_output_is_not_overwritten_without_force(tmp_path):
 
 def test_divergence_keeps_partial_results(tmp_path):
     """A position loop gain far beyond 2 zeta omega_h of the hip drive makes the loop unstable: the run stops with
-    the state and time that went wrong and keeps what it computed."""
+    the state and time that went wrong and keeps what it computed. Without the cylinder-port relief valves: with
+    them fitted (the default) they hold every chamber below 280 bar and the unstable loop settles into a bounded
+    limit cycle instead of running away."""
     out = tmp_path / "div"
     # RK4: the Rosenbrock-W start-up check already refuses this gain (exit 2), RK4's check sees only its own limit
     res = exo_here(*RUN, "scenarios/paper_standup.toml", "--out", str(out), "--set", "hydraulics.loop_gain=400.0",
-              "--set", 'sim.integrator="rk4"', "--set", "sim.hydraulic_substep=2e-5")
+                   "--set", 'sim.integrator="rk4"', "--set", "sim.hydraulic_substep=2e-5",
+                   "--set", "params.port_relief.fitted=false")
     assert res.returncode == 1, res.stderr
     assert "diverged" in res.stderr and "Traceback" not in res.stderr
     s = json.loads((out / "summary.json").read_text())
