@@ -1,5 +1,6 @@
 """Study throughput: points per second of one sweep with 1 and 2 local worker processes and through a local Dask
-cluster (2 worker processes, 1 thread each), measured in one run, and the start-up share of a run in a sweep
+cluster (2 worker processes, 1 thread each; the engine's worker plugin pausing the profiler and the event-loop
+health check, and, for comparison, the profiler alone), measured in one run, and the start-up share of a run in a sweep
 (setup_wall_time_s / wall time of the run in its worker) for the paper's stand-up and for the walk with the
 reference-solve cache warm and off.
 
@@ -11,7 +12,7 @@ sweep's wall time not spent inside runs (wall - summed run wall times / workers:
 worker waiting for the other), `steady_ratio_local_2_over_local_1` the ratio of the runs alone (2 x summed run
 time on 1 worker / summed run time on 2). On a shared machine the ratios say little unless `cores_obtained` of
 local_2 is near 2 (CPU seconds of the sweep and its workers per wall second); the load averages are recorded.
-Usage: .venv/bin/python benchmarks/bench_sweep.py [--json] [--points N] [--duration S] [--repeats R]
+Usage: .venv/bin/python benchmarks/bench_sweep.py [--json] [--points N] [--duration S] [--repeats R] [--no-walk]
 """
 
 import argparse
@@ -26,9 +27,15 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from exo_mj.study import results, sweep  # noqa: E402
+from exo_mj.study import dask_worker, results, sweep  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
+# the sweeps timed: local worker processes, and a local Dask cluster (2 worker processes, 1 thread each) with the
+# engine's worker plugin pausing its default callbacks (profiler and event-loop health check) or, as before
+# 2026-12-16 session 4, the profiler alone (the health check's 20 ms wake-ups running)
+VARIANTS = (("local_1", {"workers": 1}), ("local_2", {"workers": 2}),
+            ("dask_local_2", {"paused": dask_worker.WarmWorker.PAUSED}),
+            ("dask_local_2_tick_running", {"paused": ("profile", "profile-cycle")}))
 
 
 def study_file(folder, name, base, sets, vary, solve_cache="study"):
@@ -65,6 +72,7 @@ def main():
     ap.add_argument("--duration", type=float, default=3.0, help="simulated time per point, s")
     ap.add_argument("--walk-duration", type=float, default=7.5, help="simulated time per walk point, s (the walk's own)")
     ap.add_argument("--repeats", type=int, default=1, help="alternating repeats of the throughput sweeps (best)")
+    ap.add_argument("--no-walk", action="store_true", help="throughput sweeps only (no walk start-up sweeps)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_sweep-"))
     n = args.points
@@ -81,13 +89,17 @@ def main():
 
     best = {}
     for rep in range(args.repeats):  # alternating, best of the repeats (a shared machine)
-        for name, kw in (("local_1", {"workers": 1}), ("local_2", {"workers": 2}), ("dask_local_2", None)):
+        for name, kw in VARIANTS:
             d = tmp / f"{name}-{rep}"
             cpu0 = _cpu()
-            if kw is None:
+            if "paused" in kw:
                 with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=":0") as cluster:
-                    wall, _, share, busy = timed_sweep(st, d, scheduler=cluster.scheduler_address)
+                    default, dask_worker.WarmWorker.PAUSED = dask_worker.WarmWorker.PAUSED, kw["paused"]
+                    try:  # the plugin the sweep registers takes its paused callbacks from the class here
+                        wall, _, share, busy = timed_sweep(st, d, scheduler=cluster.scheduler_address)
+                    finally:
+                        dask_worker.WarmWorker.PAUSED = default
             else:
                 wall, _, share, busy = timed_sweep(st, d, **kw)
             cpu = _cpu() - cpu0  # Dask: with the cluster's start and stop
@@ -98,6 +110,7 @@ def main():
     out["throughput_points_per_s"] = {k: n / b[0] for k, b in best.items()}
     out["ratio_local_2_over_local_1"] = best["local_1"][0] / best["local_2"][0]
     out["ratio_dask_over_local_2"] = best["local_2"][0] / best["dask_local_2"][0]
+    out["ratio_dask_tick_running_over_local_2"] = best["local_2"][0] / best["dask_local_2_tick_running"][0]
     # the share of the workers' time spent inside runs (the rest: worker start, imports, the engine)
     out["worker_busy_fraction"] = {k: b[3] / (b[0] * (1 if k == "local_1" else 2)) for k, b in best.items()}
     # CPU seconds the sweep got (this process + its workers) per wall second: on a shared machine, how many of
@@ -107,10 +120,21 @@ def main():
     out["sweep_overhead_s"] = {k: b[0] - b[3] / (1 if k == "local_1" else 2) for k, b in best.items()}
     out["steady_ratio_local_2_over_local_1"] = 2 * best["local_1"][3] / best["local_2"][3]
     out["steady_ratio_dask_over_local_2"] = best["local_2"][3] / best["dask_local_2"][3]
+    out["steady_ratio_dask_tick_running_over_local_2"] = best["local_2"][3] / best["dask_local_2_tick_running"][3]
     out["results_identical_non_timing_columns"] = bool(same)
     share_ps = best["local_1"][2]
+    out["startup_share_median"] = {"paper_standup": statistics.median(share_ps)}
     out["load_average_after"] = os.getloadavg()[0]
 
+    if not args.no_walk:
+        walk_startup(args, tmp, out)
+    if not args.keep:
+        shutil.rmtree(tmp, ignore_errors=True)
+    report(args, out)
+
+
+def walk_startup(args, tmp, out):
+    """The start-up share of the walk in a 2-worker sweep, the reference-solve cache warm and off (into ``out``)."""
     walk_sets = [f"duration={args.walk_duration}"]
     gains = {"hydraulics.loop_gain": [12.0, 13.0, 14.0, 15.0, 16.0, 17.0]}  # 6 walks: the median is not a
     # worker's first run (which also loads the kernels, once per worker)
@@ -121,26 +145,30 @@ def main():
     wall_c, _, share_c, _ = timed_sweep(cached, tmp / "walk_cached", workers=2, force=True)
     wall_o, _, share_o, _ = timed_sweep(off, tmp / "walk_off", workers=2)
     # cache off: no disk cache; each worker still keeps what its first walk computed (solve_cache.warm)
-    out["startup_share_median"] = {"paper_standup": statistics.median(share_ps),
-                                   "walk_solve_cached": statistics.median(share_c),
-                                   "walk_solve_cache_off": statistics.median(share_o)}
-    out["load_average_end"] = os.getloadavg()[0]
+    out["startup_share_median"].update(walk_solve_cached=statistics.median(share_c),
+                                       walk_solve_cache_off=statistics.median(share_o))
     out["walk_sweep_wall_s"] = {"solve_cached": wall_c, "solve_cache_off": wall_o, "points": 6,
                                 "duration_s": args.walk_duration}
-    if not args.keep:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def report(args, out):
+    out["load_average_end"] = os.getloadavg()[0]
+    n = args.points
     if args.json:
         print(json.dumps(out, indent=1))
         return
     t = out["throughput_points_per_s"]
     print(f"{n} points of paper_standup ({args.duration} s each): 1 worker {t['local_1']:.3f}, 2 workers "
           f"{t['local_2']:.3f}, Dask 2 workers {t['dask_local_2']:.3f} points/s; 2 workers / 1 = "
-          f"{out['ratio_local_2_over_local_1']:.2f}x, Dask / local 2 = {out['ratio_dask_over_local_2']:.2f}")
+          f"{out['ratio_local_2_over_local_1']:.2f}x, Dask / local 2 = {out['ratio_dask_over_local_2']:.2f} "
+          f"(with the event-loop health check running {out['ratio_dask_tick_running_over_local_2']:.2f})")
     s = out["startup_share_median"]
-    print(f"start-up share per run (median): paper_standup {s['paper_standup']:.1%}, walk {s['walk_solve_cached']:.1%}"
-          f" with the solve cache, {s['walk_solve_cache_off']:.1%} without")
+    walk = (f", walk {s['walk_solve_cached']:.1%} with the solve cache, {s['walk_solve_cache_off']:.1%} without"
+            if "walk_solve_cached" in s else "")
+    print(f"start-up share per run (median): paper_standup {s['paper_standup']:.1%}{walk}")
     c = out["cores_obtained"]
-    print(f"cores obtained {c['local_1']:.2f} / {c['local_2']:.2f} / {c['dask_local_2']:.2f}; load average "
+    print(f"cores obtained {c['local_1']:.2f} / {c['local_2']:.2f} / {c['dask_local_2']:.2f} / "
+          f"{c['dask_local_2_tick_running']:.2f}; load average "
           f"{out['load_average_before']:.2f} before, {out['load_average_end']:.2f} at the end")
 
 

@@ -5,6 +5,7 @@ workers."""
 from __future__ import annotations
 
 import asyncio
+import time
 
 from distributed import WorkerPlugin
 
@@ -13,24 +14,46 @@ NAME = "exo-mj-warm"
 
 class WarmWorker(WorkerPlugin):
     """On each worker of the cluster, now and joining later: import the run's modules
-    (:func:`exo_mj.study.engine._import_run_modules`, off the worker's event loop) and pause the worker's statistical
-    profiler (``distributed.worker.profile``: every 10 ms, under the GIL, it walks the task thread's stack, ~15 % of
-    these Python-heavy runs) until the study unregisters the plugin (teardown starts it again)."""
+    (:func:`exo_mj.study.engine._import_run_modules`, off the worker's event loop) and pause, until the study
+    unregisters the plugin (teardown starts them again), the worker's periodic callbacks that take the GIL from the
+    task thread many times a second and serve no task:
+
+    * the statistical profiler (``profile``: every 10 ms, under the GIL, it walks the task thread's stack, ~15 % of
+      these Python-heavy runs);
+    * the event-loop health check (``tick``, ``distributed.admin.tick.interval`` = 20 ms, and its ``ticks`` cycle:
+      a latency metric and an "event loop was unresponsive" log line): each wake-up takes the GIL from the task
+      thread, which then sleeps until the event loop gives it back. On a shared machine a sleeping thread also loses
+      its core. Measured on paper_standup, 3 s (0.5 s of wall per run), one Dask worker with one thread: the task
+      thread blocked 84 times per run with it, 6 with it paused (a local worker: 6), and the worker's other threads
+      used 0.037 s of CPU per run with it, 0.005 s without (benchmarks/README.md, "Dask workers").
+
+    Heartbeats, the memory monitor (spilling and pausing; the nanny's, which restarts a worker near its memory limit,
+    runs in the nanny's own process), the system monitor and the rest keep running."""
 
     idempotent = False
-    PROFILERS = ("profile", "profile-cycle")  # Worker.periodic_callbacks entries
+    PAUSED = ("profile", "profile-cycle", "tick", "ticks")  # Worker.periodic_callbacks entries
+
+    def __init__(self, paused=None):
+        # an instance attribute travels to the workers with the plugin (benchmarks/bench_sweep.py compares sets)
+        self.paused = tuple(self.PAUSED if paused is None else paused)
 
     async def setup(self, worker):
         from exo_mj.study.engine import _import_run_modules
 
-        for name in self.PROFILERS:
+        for name in self.paused:
             pc = worker.periodic_callbacks.get(name)
             if pc is not None:
                 pc.stop()
         await asyncio.get_running_loop().run_in_executor(None, _import_run_modules)
 
     def teardown(self, worker):
-        for name in self.PROFILERS:
+        # the health check starts afresh: else its first tick would time the whole pause and log it as an
+        # unresponsive event loop (as Server.start_periodic_callbacks resets it)
+        now = time.time()
+        if hasattr(worker, "_last_tick"):
+            worker._last_tick = worker._last_tick_cycle = now
+            worker._last_tick_counter = getattr(worker, "_tick_counter", 0)
+        for name in self.paused:
             pc = worker.periodic_callbacks.get(name)
             if pc is not None:
                 pc.start()
