@@ -358,7 +358,7 @@ def test_optimize_smoke_writes_trials_pareto_and_a_runnable_best(tmp_path, capsy
     header, rows = results.read_csv(out / "trials.csv")
     col = {h: i for i, h in enumerate(header)}
     assert [int(r[0]) for r in rows] == list(range(4)) and all(r[col["status"]] == "ok" for r in rows)
-    relief = 230e5  # params pump.relief_pressure of models/hydraulics.toml
+    relief = 260e5 + 20e5  # "port_relief": params port_relief.setting + override of models/hydraulics.toml
     for r in rows:  # the constraints as the study file states them, recomputed from the metrics
         ok = float(r[col["worst_rms_tracking_m"]]) <= 2e-3 and float(r[col["peak_pressure_Pa"]]) <= relief
         assert r[col["feasible"]] == ("true" if ok else "false")

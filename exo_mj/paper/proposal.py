@@ -32,6 +32,7 @@ LOSS_FLOWS = {"meter_in": ("meter-in throttling", ("throttling_PA", "throttling_
               "pilot": ("pilot stages", ("pilot_loss",)),
               "leakage": ("leakage", ("leakage_loss",)),
               "makeup": ("make-up check valves", ("makeup_loss",)),
+              "port_relief": ("cylinder-port relief valves", ("port_relief_loss",)),
               "regulator": ("pump regulator", ("regulator_loss",)),
               "relief": ("relief valve", ("relief_loss",))}
 #: flows below this share of the pump energy are left out of the sentences
