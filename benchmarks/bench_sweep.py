@@ -1,6 +1,6 @@
 """Study throughput: points per second of one sweep with 1 and 2 local worker processes and through a local Dask
-cluster (2 worker processes, 1 thread each; the engine's worker plugin pausing the profiler and the event-loop
-health check, and, for comparison, the profiler alone), measured in one run, and the start-up share of a run in a sweep
+cluster (2 worker processes, 1 thread each; the engine's worker plugin as it is, and, for comparison, pausing the
+profiler alone, as before 2026-12-16 session 4), measured in one run, and the start-up share of a run in a sweep
 (setup_wall_time_s / wall time of the run in its worker) for the paper's stand-up and for the walk with the
 reference-solve cache warm and off.
 
@@ -31,11 +31,11 @@ from exo_mj.study import dask_worker, results, sweep  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 # the sweeps timed: local worker processes, and a local Dask cluster (2 worker processes, 1 thread each) with the
-# engine's worker plugin pausing its default callbacks (profiler and event-loop health check) or, as before
-# 2026-12-16 session 4, the profiler alone (the health check's 20 ms wake-ups running)
+# engine's worker plugin as it is (profiler and event-loop health check paused, memory monitor slowed) or, as
+# before 2026-12-16 session 4, pausing the profiler alone (the health check's 20 ms wake-ups running)
 VARIANTS = (("local_1", {"workers": 1}), ("local_2", {"workers": 2}),
-            ("dask_local_2", {"paused": dask_worker.WarmWorker.PAUSED}),
-            ("dask_local_2_tick_running", {"paused": ("profile", "profile-cycle")}))
+            ("dask_local_2", {"paused": dask_worker.WarmWorker.PAUSED, "slowed": dask_worker.WarmWorker.SLOWED}),
+            ("dask_local_2_tick_running", {"paused": ("profile", "profile-cycle"), "slowed": {}}))
 
 
 def study_file(folder, name, base, sets, vary, solve_cache="study"):
@@ -52,11 +52,21 @@ def _cpu():
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
+def _self_cpu():
+    """CPU seconds of this process alone (with a LocalCluster: its scheduler and nannies, which run here)."""
+    a = resource.getrusage(resource.RUSAGE_SELF)
+    return a.ru_utime + a.ru_stime
+
+
+CLIENT_CPU = {}  # study directory -> CPU seconds of this process during its sweep
+
+
 def timed_sweep(study, out, **kw):
     """(wall s, rows, start-up shares, busy s: the runs' wall times summed) of one sweep into ``out``."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _self_cpu()
     code, counts = sweep.sweep(study, out, progress=False, **kw)
     wall = time.perf_counter() - t0
+    CLIENT_CPU[str(out)] = _self_cpu() - c0
     assert code == 0 and counts == {"ok": sum(counts.values())}, counts
     header, rows = results.read_csv(Path(out) / "results.csv")
     col = {h: i for i, h in enumerate(header)}
@@ -93,13 +103,15 @@ def main():
             d = tmp / f"{name}-{rep}"
             cpu0 = _cpu()
             if "paused" in kw:
+                W = dask_worker.WarmWorker
                 with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=":0") as cluster:
-                    default, dask_worker.WarmWorker.PAUSED = dask_worker.WarmWorker.PAUSED, kw["paused"]
-                    try:  # the plugin the sweep registers takes its paused callbacks from the class here
+                    default = W.PAUSED, W.SLOWED
+                    W.PAUSED, W.SLOWED = kw["paused"], kw["slowed"]
+                    try:  # the plugin the sweep registers takes its settings from the class here
                         wall, _, share, busy = timed_sweep(st, d, scheduler=cluster.scheduler_address)
                     finally:
-                        dask_worker.WarmWorker.PAUSED = default
+                        W.PAUSED, W.SLOWED = default
             else:
                 wall, _, share, busy = timed_sweep(st, d, **kw)
             cpu = _cpu() - cpu0  # Dask: with the cluster's start and stop
@@ -117,6 +129,9 @@ def main():
     # the cores it had; the throughput ratios are only meaningful where local_2 got close to 2
     out["cores_obtained"] = {k: b[4] / b[0] for k, b in best.items()}
     out["cpu_s_per_point"] = {k: b[4] / n for k, b in best.items()}
+    # this process's CPU during the sweep per wall second: the client (planning, records, results.csv) and, on
+    # the LocalCluster, the scheduler and the nannies (their event loops), beside the workers on the same cores
+    out["client_cores_during_sweep"] = {k: CLIENT_CPU[str(b[1])] / b[0] for k, b in best.items()}
     out["sweep_overhead_s"] = {k: b[0] - b[3] / (1 if k == "local_1" else 2) for k, b in best.items()}
     out["steady_ratio_local_2_over_local_1"] = 2 * best["local_1"][3] / best["local_2"][3]
     out["steady_ratio_dask_over_local_2"] = best["local_2"][3] / best["dask_local_2"][3]

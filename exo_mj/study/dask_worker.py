@@ -27,15 +27,21 @@ class WarmWorker(WorkerPlugin):
       thread blocked 84 times per run with it, 6 with it paused (a local worker: 6), and the worker's other threads
       used 0.037 s of CPU per run with it, 0.005 s without (benchmarks/README.md, "Dask workers").
 
-    Heartbeats, the memory monitor (spilling and pausing; the nanny's, which restarts a worker near its memory limit,
-    runs in the nanny's own process), the system monitor and the rest keep running."""
+    and slows the worker's memory monitor (``memory_monitor``, ``distributed.worker.memory.monitor-interval`` =
+    100 ms: spilling and pausing, which a study's tasks, holding no data, need little) to once a second, the next
+    largest source of those wake-ups (benchmarks/bench_dask_worker.py). Heartbeats, the system monitor, the nanny's
+    memory monitor (which restarts a worker near its memory limit, in the nanny's own process) and the rest keep
+    running."""
 
     idempotent = False
     PAUSED = ("profile", "profile-cycle", "tick", "ticks")  # Worker.periodic_callbacks entries
+    SLOWED = {"memory_monitor": 1000.0}  # Worker.periodic_callbacks entry -> its interval meanwhile, ms
 
-    def __init__(self, paused=None):
-        # an instance attribute travels to the workers with the plugin (benchmarks/bench_sweep.py compares sets)
+    def __init__(self, paused=None, slowed=None):
+        # instance attributes travel to the workers with the plugin (the benchmarks compare settings)
         self.paused = tuple(self.PAUSED if paused is None else paused)
+        self.slowed = dict(self.SLOWED if slowed is None else slowed)
+        self._intervals = {}
 
     async def setup(self, worker):
         from exo_mj.study.engine import _import_run_modules
@@ -44,6 +50,11 @@ class WarmWorker(WorkerPlugin):
             pc = worker.periodic_callbacks.get(name)
             if pc is not None:
                 pc.stop()
+        for name, ms in self.slowed.items():
+            pc = worker.periodic_callbacks.get(name)
+            if pc is not None and pc.callback_time < ms:  # tornado reads it at each scheduling
+                self._intervals[name] = pc.callback_time
+                pc.callback_time = ms
         await asyncio.get_running_loop().run_in_executor(None, _import_run_modules)
 
     def teardown(self, worker):
@@ -57,3 +68,7 @@ class WarmWorker(WorkerPlugin):
             pc = worker.periodic_callbacks.get(name)
             if pc is not None:
                 pc.start()
+        for name, ms in self._intervals.items():
+            pc = worker.periodic_callbacks.get(name)
+            if pc is not None:
+                pc.callback_time = ms
