@@ -269,9 +269,15 @@ def test_sweep_same_results_on_a_dask_cluster(tmp_path, reference, capsys):
             assert code == 0, err
             assert f"on Dask scheduler {address}" in out
             assert table(tmp_path / "dask" / "results.csv") == ref
-            # the engine's worker plugin is gone with the sweep: the workers' profilers run again
-            assert all(pc for pc in c.run(lambda dask_worker: dask_worker.periodic_callbacks["profile"].is_running())
-                       .values())
+            # the engine's worker plugin is gone with the sweep: the workers' profilers and health checks run again,
+            # their memory monitors at the configured interval
+            def restored(dask_worker):
+                pcs = dask_worker.periodic_callbacks
+                mm = pcs.get("memory_monitor")
+                return (pcs["profile"].is_running() and pcs["tick"].is_running()
+                        and (mm is None or mm.callback_time == 100.0))  # distributed's default, 100 ms
+
+            assert all(c.run(restored).values())
     finally:
         for p in reversed(procs):
             p.terminate()
