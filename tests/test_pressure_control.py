@@ -210,7 +210,7 @@ def test_stand_up_pump_energy_with_load_sensing(valve, limit):
 @pytest.mark.slow
 def test_paper_standup_efficiency_with_load_sensing():
     """The paper's stand-up (Table 3's loads) with load sensing: efficiency (positive work) at least 25 % (measured
-    43.7 % at 049ffe7), against 13.9 % at 210 bar (docs/pressure-control.md#figures)."""
+    43.7 % at 049ffe7, 46.3 % at 37ebe13), against 13.9 % at 210 bar (docs/pressure-control.md#figures)."""
     r = _run("scenarios/paper_standup.toml", ['hydraulics.pressure_control="load_sensing"'])
     books = r.hydraulics.ledger()
     assert books["useful_work_positive"] / books["pump_energy"] >= 0.25
