@@ -175,7 +175,7 @@ def make_feedback(model, ref, gains, max_angle, length_range):
                     *root_q, *root_v], np.int64)
     g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), *gains[4:], np.exp(-dt / POSE_FILTER_S)],
                  float)
-    state = np.zeros(7)  # previous (com - stance foot) x, its filtered rate, started flag, spare, pose command (3)
+    state = np.zeros(6)  # previous (com - stance foot) x, its filtered rate, started flag, spare, pose command (x, z)
     lengths0 = np.array(ref.lengths, float, order="C")
     args = (lengths0, np.ascontiguousarray(arms), np.ascontiguousarray(share), com_ref, com_rate_ref,
             np.ascontiguousarray(foot_ref), np.ascontiguousarray(foot_rate_ref), pitch_ref, pitch_rate_ref,
@@ -219,7 +219,6 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
         state[4 + i] = g[8] * state[4 + i] + (1.0 - g[8]) * raw
     dp0 = state[4]
     dp1 = state[5]
-    dp2 = 0.0
     n = ref_lengths.shape[0]
     for side in range(2):
         w = share[k, side]
@@ -227,9 +226,9 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
         # every leg on the floor moves the pelvis by the whole command (the legs of a double support in parallel):
         # weight 1 from a share of 1/2 up, blended to 0 with the share as the foot leaves the floor
         wp = min(2.0 * w, 1.0)
-        dqh = wp * (P[0, 0] * dp0 + P[0, 1] * dp1 + P[0, 2] * dp2)
-        dqk = wp * (P[1, 0] * dp0 + P[1, 1] * dp1 + P[1, 2] * dp2)
-        dqa = wp * (P[2, 0] * dp0 + P[2, 1] * dp1 + P[2, 2] * dp2)
+        dqh = wp * (P[0, 0] * dp0 + P[0, 1] * dp1)  # the pitch column unused: the pelvis moved, not turned
+        dqk = wp * (P[1, 0] * dp0 + P[1, 1] * dp1)
+        dqa = wp * (P[2, 0] * dp0 + P[2, 1] * dp1)
         da = min(max(w * u_ankle + dqa, -lim_a), lim_a)
         dh = min(max(w * u_hip + dqh, -lim_a), lim_a)
         dk = min(max(dqk, -lim_a), lim_a)

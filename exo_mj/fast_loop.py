@@ -29,7 +29,7 @@ from exo_mj import coupling_kernels as K
 from exo_mj import mjc
 from exo_mj.hydraulics.pressure_control import LoadSensing, control_step, required_body
 from exo_mj.hydraulics.rk import advance_rk4
-from exo_mj.hydraulics.rosw import ROSW_GAMMA, advance_rosw, block_jacobian, invert_w
+from exo_mj.hydraulics.rosw import ROSW_GAMMA, advance_rosw, block_jacobian, invert_w, makeup_switched
 from exo_mj.recorder import record_body_sample
 
 mjc.load()  # the symbols must be visible before the loop compiles or loads from the cache
@@ -137,22 +137,6 @@ def _mobility(adr, mjv, efc, sa, iv, fv):
 
 
 @njit(cache=True)
-def _makeup_switched(y, mk_idx, mk_open, below, above):
-    """HydraulicSystem._makeup_switched: True if a make-up check valve (chamber below ``below``) or a port relief
-    valve (above ``above``) opened or closed since the last call (the open set mk_open (2 n,) bool is updated in
-    place)."""
-    changed = False
-    for j in range(mk_idx.size):
-        now = y[mk_idx[j]] < below or y[mk_idx[j]] > above
-        if now != mk_open[j]:
-            changed = True
-    if changed:
-        for j in range(mk_idx.size):
-            mk_open[j] = y[mk_idx[j]] < below or y[mk_idx[j]] > above
-    return changed
-
-
-@njit(cache=True)
 def _hydraulics(ha, iv, fv):
     """All hydraulic sub-steps of one body step (as HydraulicSystem.step_rosw / step_rk4). Returns the code."""
     (y, U, hA, S, G, D, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply,
@@ -160,7 +144,7 @@ def _hydraulics(ha, iv, fv):
     h = fv[F_H]
     nsub = iv[I_NSUB]
     if iv[I_INTEG] == 0:
-        if iv[I_MKUP] != 0 and _makeup_switched(y, mk_idx, mk_open, fv[F_MKBELOW], fv[F_PRABOVE]):
+        if iv[I_MKUP] != 0 and makeup_switched(y, mk_idx, mk_open, fv[F_MKBELOW], fv[F_PRABOVE]):
             fv[F_JACT] = -np.inf  # refresh now (an open valve is a stiff path W must contain)
         if fv[F_ROSWH] != h or abs(fv[F_HT] - fv[F_JACT]) >= fv[F_JREFRESH] * (1.0 - 1e-9):
             block_jacobian(fv[F_HT], y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
