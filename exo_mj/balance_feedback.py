@@ -13,23 +13,29 @@ docs/sources.md#balance-planning):
 * hip strategy: the pelvis (trunk) pitch error against the plan, e_p = pitch - pitch_ref (rad), and its rate, turn
   the hips of the stance legs: delta_hip = -w_i (K_p e_p + D_p e_p'), rotating the trunk back toward its planned
   pitch about the stance hip.
-* pelvis-path strategy: the pelvis position error against the planned pelvis path in the world, e = (x, z) -
-  (x, z)_ref (m; what an inertial unit with leg odometry measures), and its rate move the hip, knee and ankle of
-  each foot on the floor by delta_q_i = -v_i J_i^+ (K_s e + D_s e', 0) (rad; the pelvis moved, not turned: its
-  pitch is the hip strategy's), v_i = min(2 w_i, 1) (each leg
+* pelvis-path strategy: the pelvis position error against the planned pelvis path, e = (x, z) - (x, z)_ref - (x0,
+  0) (m; what an inertial unit with leg odometry measures, its origin set where the feet stand when the feedback
+  starts: x0 = the stance feet's x - their planned x at the first call), its rate and its integral move the hip,
+  knee and ankle of each foot on the floor by delta_q_i = -v_i J_i^+ (K_s e + D_s e' + I_s int e dt, 0) (rad; the
+  pelvis moved, not turned: its pitch is the hip strategy's), v_i = min(2 w_i, 1) (each leg
   on the floor moves the pelvis by the whole command, the two of a double support in parallel), J_i (3 x 3) the pose
   per joint angle of leg i with its foot held (d pose / d(hip, knee, ankle) at the reference posture; J^+ its
   damped inverse, DAMP_POSE); the command is low-passed (POSE_FILTER_S). With stiff position servos this commands
   the pelvis by -K_s e: the steady departure
   of the body from the plan (the servos' load and velocity errors summed over the chain, a foot placed off the plan)
-  falls to 1 / (1 + K_s) of what it would be. This is what pulls the body back onto the path the world spring is
-  anchored to (docs/balance.md#the-pelvis-path-feedback).
+  falls to 1 / (1 + K_s) of what it would be, and the integral takes the slow rest (a departure at frequency f
+  falls by about I_s / (2 pi f)) without the loop gain above 1 out to the servos' bandwidth that a large K_s
+  needs. This is what pulls the body back onto the path the world spring is anchored to
+  (docs/balance.md#the-pelvis-path-feedback). Why the origin at the start: the feet creep on MuJoCo's soft
+  friction while the body settles (0.3 mm more at a 0.5 ms body step than at 0.25 ms), and a feedback on the world
+  position turns that contact-model detail into joint angles (0.6 mrad at the ankles); from the start on, the creep
+  is a departure to correct like any other.
 
 Each correction is limited to +-``max_angle`` and mapped to the cylinder length through the reference's moment arm
 of that cylinder (dL/dtheta, m/rad, at the reference posture); the kernel writes rows k and k + 1 of the sim's
 reference lengths as original + correction, so the reference rate (row k + 1 - row k) is the planned one.
 
-Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad, K_s 1, D_s s.
+Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad, K_s 1, D_s s, I_s 1/s.
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ RATE_FILTER_S = 0.01  # s, time constant of the centre-of-mass rate estimate
 POSE_FILTER_S = 0.02  # s, first-order low-pass of the pelvis-path command (unfiltered, the stand-up rings at 50 Hz
 # with the servo-hydraulics and its result depends on the body step; docs/balance.md#the-pelvis-path-feedback)
 DAMP_POSE = 0.05  # m/rad, damping of the pose Jacobian's inverse (a straight knee leaves the leg's length singular)
+INTEGRAL_MAX_M = 0.02  # m, bound of the pelvis-path integral term (the stand-up's departure without the feedback is
+# at most 6 mm): a correction held at max_angle cannot wind it up
 
 
 @dataclasses.dataclass
@@ -139,8 +147,8 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     """The :class:`ReferenceFeedback` for reference ``ref`` (motion.Reference on the body grid).
 
     Args:
-        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad[, K_s, D_s s]) (module docstring; the
-            pelvis-path gains K_s, D_s are 0 when left out). max_angle: limit of each correction (rad).
+        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad[, K_s, D_s s, I_s 1/s]) (module docstring;
+            the pelvis-path gains K_s, D_s, I_s are 0 when left out). max_angle: limit of each correction (rad).
         length_range: (10, 2) cylinder length range (m); the corrected lengths stay 1 mm inside.
     """
     from exo_mj import solve_cache  # they depend on the model and the reference alone: computed once (~5 s)
@@ -148,8 +156,8 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     arms, com_ref, foot_ref, share = solve_cache.reference_arrays(
         "balance-geometry", model, ref, lambda: (*_reference_geometry(model, ref), _stance_shares(model, ref)),
         __file__)
-    gains = tuple(gains) + (0.0,) * (6 - len(gains))
-    if gains[4] or gains[5]:
+    gains = tuple(gains) + (0.0,) * (7 - len(gains))
+    if gains[4] or gains[5] or gains[6]:
         (pose_inv,) = solve_cache.reference_arrays("balance-pose", model, ref,
                                                    lambda: (_pose_jacobians(model, ref),), __file__)
     else:  # the pelvis-path strategy off: no Jacobians needed (the kernel reads none)
@@ -173,9 +181,11 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     lim = np.asarray(length_range, float) + np.array([1e-3, -1e-3])
     idx = np.array([ankle[0], ankle[1], hip[0], hip[1], feet[0], feet[1], pitch_q, pitch_v, knee[0], knee[1],
                     *root_q, *root_v], np.int64)
-    g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), *gains[4:], np.exp(-dt / POSE_FILTER_S)],
-                 float)
-    state = np.zeros(6)  # previous (com - stance foot) x, its filtered rate, started flag, spare, pose command (x, z)
+    g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), gains[4], gains[5],
+                  np.exp(-dt / POSE_FILTER_S), gains[6], INTEGRAL_MAX_M], float)
+    # previous (com - stance foot) x, its filtered rate, started flag, the odometry's origin x0, pose command (x, z),
+    # the integral terms I_s int e dt (x, z)
+    state = np.zeros(8)
     lengths0 = np.array(ref.lengths, float, order="C")
     args = (lengths0, np.ascontiguousarray(arms), np.ascontiguousarray(share), com_ref, com_rate_ref,
             np.ascontiguousarray(foot_ref), np.ascontiguousarray(foot_rate_ref), pitch_ref, pitch_rate_ref,
@@ -199,6 +209,7 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
         state[0] = rel
         state[1] = rate_ref
         state[2] = 1.0
+        state[3] = foot - (wl * foot_ref[k, 0] + wr * foot_ref[k, 1])
     raw = (rel - state[0]) / dt
     state[1] = g[5] * state[1] + (1.0 - g[5]) * raw
     state[0] = rel
@@ -209,13 +220,15 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
     lim_a = g[4]
     u_ankle = -(g[0] * e_x + g[1] * e_v)
     u_hip = -(g[2] * e_p + g[3] * e_w)
-    # the pelvis-path strategy: the commanded pelvis pose change -(K_s e + D_s e') (m, m, rad)
-    # (m, m, rad), low-passed with POSE_FILTER_S (exact discretisation of the first-order lag: the same filter at
-    # any body step)
+    # the pelvis-path strategy: the commanded pelvis position change -(K_s e + D_s e' + I_s int e dt) (m, m),
+    # low-passed with POSE_FILTER_S (exact discretisation of the first-order lag: the same filter at any body step);
+    # e in x from the odometry's origin state[3] (where the feet stood at the first call; module docstring)
     # x and z only: the pitch is the hip strategy's (fed back through the hips as well, K_s = 1.5 on the pitch made
     # the stand-up ring at 52 Hz); the legs move the pelvis without turning it
     for i in range(2):
-        raw = -(g[6] * (qpos[idx[10 + i]] - pose_ref[k, i]) + g[7] * (qvel[idx[13 + i]] - pose_rate_ref[k, i]))
+        e = qpos[idx[10 + i]] - pose_ref[k, i] - (state[3] if i == 0 else 0.0)
+        state[6 + i] = min(max(state[6 + i] + g[9] * e * dt, -g[10]), g[10])
+        raw = -(g[6] * e + g[7] * (qvel[idx[13 + i]] - pose_rate_ref[k, i]) + state[6 + i])
         state[4 + i] = g[8] * state[4 + i] + (1.0 - g[8]) * raw
     dp0 = state[4]
     dp1 = state[5]

@@ -197,13 +197,15 @@ class Balance(_Section):
                                   lo_open=False)
     pelvis_path_rate_gain: float = key(0.0, "s", 0.0, 1.0, "pelvis-path strategy: per unit of position rate error",
                                        lo_open=False)
+    pelvis_path_integral_gain: float = key(0.0, "1/s", 0.0, 100.0, "pelvis-path strategy: per unit of the position "
+                                           "error's time integral", lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
 
     @property
     def feedback_gains(self):
-        """(K_x, D_x, K_p, D_p, K_s, D_s) of the balance feedback (all 0: no feedback)."""
+        """(K_x, D_x, K_p, D_p, K_s, D_s, I_s) of the balance feedback (all 0: no feedback)."""
         return (self.ankle_com_gain, self.ankle_com_rate_gain, self.hip_pitch_gain, self.hip_pitch_rate_gain,
-                self.pelvis_path_gain, self.pelvis_path_rate_gain)
+                self.pelvis_path_gain, self.pelvis_path_rate_gain, self.pelvis_path_integral_gain)
 
 
 @dataclass(frozen=True)

@@ -218,3 +218,54 @@ def test_pelvis_path_feedback_moves_the_pelvis_back(model):
         bound = lam2 / (np.linalg.svd(J, compute_uv=False).min() ** 2 + lam2) * K * e
         assert np.linalg.norm(moved - [-K * e, 0.0, 0.0]) <= bound + 1e-7  # + the linearisation over 1.5 mm
         assert moved[0] < -0.9 * K * e
+
+
+def test_pelvis_path_feedback_origin_and_integral(model, monkeypatch):
+    """The pelvis-path strategy's odometry starts where the feet stand: a body found shifted by s with its feet
+    (a foot that crept on the floor while settling) writes the planned lengths; a pelvis then e ahead of that origin
+    is corrected as e. The integral term after n steps of a constant error is I_s e n dt (before the command's
+    first-order lag, recomputed here), bounded by INTEGRAL_MAX_M."""
+    dt = 0.002
+    ref = motion.standup(model, dt, 0.1)
+    rng = body.cylinder_length_range(model)
+    k = 20
+    d = mujoco.MjData(model)
+    root_q = [model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    root_v = [model.jnt_dofadr[model.joint(j).id] for j in C.ROOT_JOINTS]
+    i = C.CYLINDERS.index("left_knee_cyl")
+    s, e = 3e-3, 1e-3  # m: the start shift of the whole body, then the pelvis error
+
+    def run(gains, n, shift, err):
+        fb = balance_feedback.make_feedback(model, ref, (0.0, 0.0, 0.0, 0.0, *gains), 0.1, rng)
+        q = ref.qpos[k].copy()
+        q[root_q[0]] += shift
+        d.qpos[:] = q
+        mujoco.mj_forward(model, d)  # the feet shifted with the body
+        qvel = np.zeros(model.nv)
+        qvel[root_v] = fb.args[14][k]
+        lengths = np.array(ref.lengths, order="C")
+        fb.kernel(k, False, dt, d.qpos, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
+        first = lengths[k, i] - ref.lengths[k, i]
+        q[root_q[0]] += err  # the pelvis moves from the origin, the feet stay
+        for _ in range(n):
+            fb.kernel(k, False, dt, q, qvel, d.subtree_com, d.xpos, lengths, *fb.args)
+        return first, lengths[k, i] - ref.lengths[k, i]
+
+    first, _ = run((1.5, 0.0, 0.0), 0, s, 0.0)
+    assert first == 0.0  # the shifted start is the origin: no correction
+    _, prop = run((1.0, 0.0, 0.0), 400, s, e)  # settled proportional command -e
+    _, ref_prop = run((1.0, 0.0, 0.0), 400, 0.0, e)
+    assert prop == pytest.approx(ref_prop, rel=1e-6) and prop != 0.0
+    I_s, n = 5.0, 50
+    a = math.exp(-dt / balance_feedback.POSE_FILTER_S)
+    y = 0.0
+    for m in range(1, n + 1):
+        y = a * y + (1 - a) * (-I_s * e * m * dt)
+    _, integ = run((0.0, 0.0, I_s), n, s, e)
+    assert integ == pytest.approx(prop * y / -e, rel=1e-6)
+    # bounded: I_s e n dt far beyond INTEGRAL_MAX_M, the settled command is the bound (a smaller bound here, so
+    # that no joint correction reaches max_angle)
+    monkeypatch.setattr(balance_feedback, "INTEGRAL_MAX_M", 4e-3)
+    _, held = run((0.0, 0.0, 100.0), 2000, s, 10 * e)
+    _, ref10 = run((1.0, 0.0, 0.0), 400, s, 10 * e)
+    assert held == pytest.approx(ref10 * balance_feedback.INTEGRAL_MAX_M / (10 * e), rel=1e-3)
