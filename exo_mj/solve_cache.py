@@ -202,6 +202,11 @@ def warm():
         _warm -= 1
 
 
+def is_warm():
+    """Whether this process is inside :func:`warm` (a study worker's run)."""
+    return _warm > 0
+
+
 def memo(kind, key, make):
     """A deep copy of ``make()``'s result, built once per (``kind``, ``key``) in this process inside :func:`warm`
     (else simply ``make()``). ``key`` must hold everything the result depends on; a copy, so that no caller can
@@ -247,9 +252,15 @@ def compiled_model(path, options, compile_model):
     :data:`MJCF_ASSETS` in the MJCF's directory and below (an edited model, include or mesh is a new entry)."""
     if not _warm:
         return compile_model()
+    return memo("mjcf", mjcf_key(path, options), compile_model)
+
+
+def mjcf_key(path, options=None):
+    """A :func:`memo` key of what MuJoCo compiles from the MJCF ``path`` with the loader's ``options`` (a dict):
+    the path, the options and the bytes of every file of :data:`MJCF_ASSETS` in the MJCF's directory and below."""
     path = Path(path).resolve()
     assets = sorted(f for f in path.parent.rglob("*") if f.suffix.lower() in MJCF_ASSETS and f.is_file())
-    return memo("mjcf", (str(path), repr(sorted(options.items())), _bytes_digest(*assets)), compile_model)
+    return str(path), repr(sorted((options or {}).items())), _bytes_digest(*assets)
 
 
 def parameter_file(path, load):

@@ -134,6 +134,7 @@ def test_reduced_fidelity_runs_with_the_default_integrator():
     assert err is None
     st = info["stability"]
     assert st["integrator"] == "rosw" and st["stable_at_margin"] and st["max_real_part_per_s"] > 0
+    assert st["modes_of"] == "the full Jacobian"  # the radius above 1 asked for the growth allowance
 
 
 def test_run_bundle_with_a_small_video(tmp_path):

@@ -302,6 +302,12 @@ def test_startup_check_refuses_unstable_substep():
     # the Rosenbrock-W method with the block Jacobian is stable far beyond (the stiff modes sit inside the blocks)
     info = check_substep(hs, 1e-3, integrator="rosw")
     assert info["rosw_spectral_radius"] <= 1.0 and info["stable_at_margin"]
+    # its summary's modes come from the drive and pump blocks alone (the full spectrum only where the test needs
+    # the growth allowance): the couplings between them are weak
+    fast = ev[np.argmax(np.abs(ev))]
+    assert info["modes_of"].startswith("the drive and pump blocks")
+    assert info["fastest_mode_Hz"] == pytest.approx(abs(fast) / (2 * math.pi), rel=1e-4)
+    assert info["max_real_part_per_s"] == pytest.approx(ev.real.max(), rel=1e-3)
 
 
 def test_reduced_fidelity_against_full():
@@ -348,3 +354,42 @@ def test_voltage_driven_coil_is_slower_than_current_drive():
     volt = E.valve_step(210 * BAR, params=HydraulicParams(amplifier=Amplifier(drive="voltage")), duration=0.04)
     assert volt["t90_s"] > cur["t90_s"] + 1.5e-3
     assert volt["final_spool_m"] == pytest.approx(cur["final_spool_m"], rel=0.01)
+
+
+def test_equilibrium_newton_over_all_drives_matches_the_hybrid_method_drive_by_drive():
+    """The start solve's Newton on all ten drives at once (one network evaluation per Jacobian column of every
+    drive) rests on the drives seeing each other only through the supply pressure: perturbing one drive leaves
+    every other drive's rates unchanged, bit for bit. Its root is the one Powell's hybrid method finds drive by
+    drive, and every solved rate is zero there."""
+    from exo_mj.hydraulics import equilibrium as EQ
+
+    hs, _, _ = _held_at_table3(0.3)
+    dydt0, _, _ = hs.evaluate()
+    y = hs.y.copy()
+    b3 = hs.drive_index(3, 0)
+    y[b3 + M.PA] *= 1.01
+    y[b3 + M.XS] += 1e-7
+    dydt1, _, _ = hs.evaluate(y=y)
+    others = np.ones(hs.nstate, bool)
+    others[:M.NPUMP] = False
+    others[b3:b3 + M.NDRV] = False
+    assert np.array_equal(dydt0[others], dydt1[others])
+
+    unknowns = np.array(EQ._DRIVE_UNKNOWNS)
+    idx = np.array([hs.drive_index(i, 0) for i in range(10)])[:, None] + unknowns
+    v = hs.params.valve
+    ps = hs.S[M.S_PSET]
+    scale = np.array((v.rated_current, 1e-4, 1e-2, ps, ps, 1e-7, 1e-4, ps, ps))  # the solve's own scales
+    rate_scale = EQ._rate_scale(scale)
+    max_force = np.array([max(c.max_force(ps), 1.0) for c in hs.cylinders])
+    hs.U[:, M.U_KPON] = 0.0  # the demand is an unknown, as in the solve
+    start = np.column_stack([hs.y[idx] / scale, hs.U[:, M.U_IBIAS] / v.rated_current]) * 1.001  # 0.1 % off
+    x = start.copy()
+    ok = EQ._newton_drives(hs, hs.t, idx, scale, rate_scale, max_force, x, v.rated_current)
+    assert ok.all()
+    r = EQ._residuals(hs, hs.t, idx, scale, rate_scale, max_force, x, v.rated_current)
+    assert np.abs(r).max() < 1e-9  # rates as relative change per millisecond, forces over the largest force
+    for i in (0, 3, 7):  # the hybrid method from the same start, drive by drive, at the same supply pressure
+        xi = EQ._solve_drive_hybr(hs, hs.t, i, unknowns, scale, rate_scale, max_force[i], hs.U[i, M.U_L0],
+                                  start[i], 1e-12, None)
+        np.testing.assert_allclose(xi, x[i], rtol=1e-7, atol=1e-9)

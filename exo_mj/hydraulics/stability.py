@@ -75,11 +75,16 @@ def rosw_max_step(hs, h, margin, J, growth):
 
     Stable: the amplification matrix's spectral radius does not exceed the exact flow's growth exp(h growth), with
     growth = max(0, max Re lambda) (1 for a decaying network; a physically growing mode, such as a linearised arm
-    mode the nonlinear loop holds, is not the integrator's fault, as in RK4's check). Leaves hs's W factored for h.
+    mode the nonlinear loop holds, is not the integrator's fault, as in RK4's check). ``growth`` is a number or a
+    function returning it, called only for a radius above 1 (the full spectrum it needs is the check's largest
+    cost, and a radius up to 1 passes whatever the growth). Leaves hs's W factored for h.
     """
     def ok(step):
         rho = rosw_spectral_radius(hs, step, J)
-        return rho <= np.exp(growth * step) + 1e-9, rho
+        if rho <= 1.0 + 1e-9:
+            return True, rho
+        g = growth() if callable(growth) else growth
+        return rho <= np.exp(g * step) + 1e-9, rho
 
     stable_margin, _ = ok(margin * h)
     stable, rho = ok(h)
@@ -91,6 +96,25 @@ def rosw_max_step(hs, h, margin, J, growth):
     return False, h_ok, rho
 
 
+def _modes(ev, source):
+    """Summary entries of a spectrum ev (1/s): the fastest mode, its frequency and the largest real part."""
+    fast = ev[int(np.argmax(np.abs(ev)))]
+    return {"fastest_mode_per_s": [float(fast.real), float(abs(fast.imag))],
+            "fastest_mode_Hz": float(abs(fast) / (2 * np.pi)), "max_real_part_per_s": float(ev.real.max()),
+            "modes_of": source}
+
+
+def _block_spectrum(J, mask, n):
+    """Eigenvalues (1/s) of the diagonal blocks of J (nstate, nstate) at the active states ``mask``: the pump and
+    each of the n drives alone, the supply pressure held."""
+    blocks = [np.arange(M.NPUMP)] + [M.NPUMP + M.NDRV * i + np.arange(M.NDRV) for i in range(n)]
+    ev = []
+    for idx in blocks:
+        idx = idx[mask[idx]]
+        ev.append(np.linalg.eigvals(J[np.ix_(idx, idx)]))
+    return np.concatenate(ev)
+
+
 def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep", integrator="rk4"):
     """Refuse a sub-step h (s) outside the integrator's stability region (with a safety margin on h).
 
@@ -99,23 +123,32 @@ def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_subst
     """
     J = hs.jacobian()
     mask = hs.active_state_mask()
-    ev = np.linalg.eigvals(J[np.ix_(mask, mask)])
-    k = int(np.argmax(np.abs(ev)))
-    fast = ev[k]
-    info = {"integrator": integrator, "fastest_mode_per_s": [float(fast.real), float(abs(fast.imag))],
-            "fastest_mode_Hz": float(abs(fast) / (2 * np.pi)), "max_real_part_per_s": float(ev.real.max())}
-    if integrator == "merson":
-        return info
-    if integrator == "rk4":
-        h_max = rk4_max_step(ev)
-        name = "RK4"
-        detail = f"fastest mode {fast.real:.3g} {abs(fast.imag):+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
-    else:
-        stable, h_max, rho = rosw_max_step(hs, h, margin, J, max(0.0, float(ev.real.max())))
+    info = {"integrator": integrator}
+    full = []  # the full spectrum, once computed
+
+    def spectrum_of_j():
+        if not full:
+            full.append(np.linalg.eigvals(J[np.ix_(mask, mask)]))
+            info.update(_modes(full[0], "the full Jacobian"))
+        return full[0]
+
+    if integrator == "rosw":
+        # the fastest and the largest real part from each drive and the pump alone (a few 11 x 11 problems); the
+        # full spectrum only where the amplification test needs the growth allowance (below)
+        info.update(_modes(_block_spectrum(J, mask, hs.n), "the drive and pump blocks, each alone"))
+        stable, h_max, rho = rosw_max_step(hs, h, margin, J, lambda: max(0.0, float(spectrum_of_j().real.max())))
         name = "ROS34PW2"
         detail = "couplings outside the block Jacobian, "
         info["rosw_spectral_radius"] = rho
         info["stable_at_margin"] = stable
+    else:
+        ev = spectrum_of_j()
+        if integrator == "merson":
+            return info
+        h_max = rk4_max_step(ev)
+        name = "RK4"
+        re, im = info["fastest_mode_per_s"]
+        detail = f"fastest mode {re:.3g} {im:+.3g}i 1/s ({info['fastest_mode_Hz']:.0f} Hz), "
     info["max_stable_step_s"] = float(h_max)  # rosw: margin * h when stable (a lower bound)
     if h * margin > h_max * (1 + 1e-12):
         raise InputError(source, key,

@@ -33,11 +33,20 @@ def paper_lumped_masses(sc):
             raise InputError(sc.source, "motion.lumped_mass", f"needs {len(CYL)} values (one per cylinder), "
                              f"got {len(given)}")
         return np.array(given), "scenario motion.lumped_mass"
-    from exo_mj import body
+    from exo_mj import body, solve_cache
 
-    model = body.load_model(scn.resolve_path(sc.body.model))
-    return body.tendon_space_masses(model, body.keyframe_qpos(model, "squat")), \
-        "1/diag(J M^-1 J^T) of the body model at 'squat' (exo_mj.body.tendon_space_masses)"
+    path = scn.resolve_path(sc.body.model)
+
+    def masses():
+        model = body.load_model(path)
+        return body.tendon_space_masses(model, body.keyframe_qpos(model, "squat"))
+
+    # a study worker computes them once per model (they depend on nothing else)
+    if solve_cache.is_warm():
+        masses_kg = solve_cache.memo("lumped_masses", solve_cache.mjcf_key(path), masses)
+    else:
+        masses_kg = masses()
+    return masses_kg, "1/diag(J M^-1 J^T) of the body model at 'squat' (exo_mj.body.tendon_space_masses)"
 
 
 def setup_standup(sc, hs, strokes, types):
