@@ -212,7 +212,7 @@ class HydraulicSystem:
         self.jac_drive = np.zeros((n, M.NDRV, M.NDRV))
         self.jac_supply = np.zeros((n, M.NDRV))
         self._winv_pump = np.zeros((M.NPUMP, M.NPUMP))
-        self._winv_drive = np.zeros((n, M.NDRV, M.NDRV))
+        self._winv_drive = np.zeros(rosw.winv_drive_size(n))  # the drive blocks' inverses in lanes (rosw.WX_*)
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
         self.jacobian_refresh = 1.6e-2  # s: largest age of the block Jacobian (ROS34PW2)

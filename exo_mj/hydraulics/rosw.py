@@ -11,18 +11,31 @@ of the weak couplings left explicit (checked at start-up, see :mod:`exo_mj.hydra
 identities still close to round-off.
 
 Pieces: the tableau (ROSW_*), :func:`block_jacobian` (finite differences, 13 RHS evaluations), :func:`invert_w`
-(the explicit inverse blocks of W), :func:`_solve_w` (W^-1 x) and :func:`advance_rosw` (the sub-steps of one body
-step in one compiled call). Return codes as in :mod:`exo_mj.hydraulics.rk`.
+(the explicit inverse blocks of W, stored in the W-solve lane block, see WX_*), :func:`_solve_w` (W^-1 x, the ten
+drive blocks' products in one loop the compiler vectorises across the drives) and :func:`advance_rosw` (the
+sub-steps of one body step in one compiled call). Return codes as in :mod:`exo_mj.hydraulics.rk`.
 """
 
 import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import I_, NDRV, NPUMP, O_FROD, OMG, PHI, PS, PUY, G_PCAV, V, VR, VS, VY, XR, Y
-from exo_mj.hydraulics.model import FASTMATH, FLAG, OFF, ON, lane_block_size, pack_lanes, rhs_lanes
-from exo_mj.hydraulics.rk import accumulate, all_finite, clamp_pressures, finish
+from exo_mj.hydraulics.model import FASTMATH, FLAG, OFF, ON, W, lane_block_size, pack_lanes, rhs_lanes
+from exo_mj.hydraulics.rk import accumulate, all_finite, borrowed, clamp_pressures, finish
 
 FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
+
+# The W-solve lane block Wd (flat float64), as the right-hand side's lane block (exo_mj.hydraulics.components): per
+# block of W drives, rows of W lanes, one lane per drive, at constant distances (so that the compiler vectorises
+# the products across drives): the drive's right-hand side x_i + gamma h dp_s Jc_i (rows WX_IN + c), its solution
+# (WX_OUT + r) and the inverse block (W_i^-1)[r, c] (row WX_INV + NDRV r + c). The unused lanes of a block hold zeros.
+WX_IN, WX_OUT, WX_INV = 0, NDRV, 2 * NDRV
+WX_ROWS = WX_INV + NDRV * NDRV
+
+
+def winv_drive_size(n):
+    """Length (float64 entries) of the W-solve lane block of n drives."""
+    return (n + W - 1) // W * WX_ROWS * W
 
 
 # Pump states probed together with a drive state that no pump row sees (the pump rows read the drives only
@@ -43,6 +56,10 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
     """
     n = D.shape[0]
     ns = y.shape[0]
+    # views without reference counts for the 13 calls (rk.borrowed; the caller holds the arrays)
+    y, G, S, D, U, A, f0, yp, fp, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U),
+                                           borrowed(A), borrowed(f0), borrowed(yp), borrowed(fp), borrowed(O),
+                                           borrowed(OG))
     X = np.empty(lane_block_size(n))  # D and U in the lane block, once for the 13 evaluations
     pack_lanes(D, U, X)
     rhs_lanes(t, y, G, S, D, U, A, f0, O, OG, FLAG[OFF], X)
@@ -141,34 +158,79 @@ def _invert(w, inv):
 @njit(cache=True)
 def invert_w(gh, Jp, Jd, Wp, Wd):
     """W = I - gh J_b, inverted block by block (gh = gamma h, s): the pump block into Wp (6, 6), every drive block
-    into Wd (n, 11, 11), transposed (Wd[i, c, r] = (W_i^-1)[r, c]). Explicit inverses make each stage's solve a few
-    small matrix-vector products."""
+    into its lane of the W-solve lane block Wd (flat, winv_drive_size(n); see WX_*). Explicit inverses make each
+    stage's solve a few small matrix-vector products."""
     n = Jd.shape[0]
     w = np.empty((NDRV, NDRV))
+    inv = np.empty((NDRV, NDRV))
     wp = np.empty((NPUMP, NPUMP))
     for r in range(NPUMP):
         for c in range(NPUMP):
             wp[r, c] = -gh * Jp[r, c]
         wp[r, r] += 1.0
     _invert(wp, Wp)
+    Wd[:] = 0.0
     for i in range(n):
         for r in range(NDRV):
             for c in range(NDRV):
                 w[r, c] = -gh * Jd[i, r, c]
             w[r, r] += 1.0
-        _invert(w, Wd[i])
-        for r in range(NDRV):  # stored transposed for _solve_w's column form
-            for c in range(r):
-                tmp = Wd[i, r, c]
-                Wd[i, r, c] = Wd[i, c, r]
-                Wd[i, c, r] = tmp
+        _invert(w, inv)
+        blk = i // W
+        j = blk * (WX_ROWS * W) + i - blk * W
+        for r in range(NDRV):
+            for c in range(NDRV):
+                Wd[j + W * (WX_INV + NDRV * r + c)] = inv[r, c]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, inline="always")
+def _lane_dot(L, j, r):
+    """Row r of the lane's inverse block times its right-hand side (L: the lane block from the lane's group on)."""
+    s = 0.0
+    for c in range(NDRV):
+        s += L[j + W * (WX_INV + NDRV * r + c)] * L[j + W * (WX_IN + c)]
+    return s
+
+
+@njit(cache=True, inline="always")
+def _lane_product(L, j):
+    """The lane's W_i^-1 (x_i + gh dp_s Jc_i) into its WX_OUT rows. The eleven rows are written out, so that every
+    row offset is a constant: with a loop over r the compiler does not vectorise the loop over the lanes."""
+    s0 = _lane_dot(L, j, 0)
+    s1 = _lane_dot(L, j, 1)
+    s2 = _lane_dot(L, j, 2)
+    s3 = _lane_dot(L, j, 3)
+    s4 = _lane_dot(L, j, 4)
+    s5 = _lane_dot(L, j, 5)
+    s6 = _lane_dot(L, j, 6)
+    s7 = _lane_dot(L, j, 7)
+    s8 = _lane_dot(L, j, 8)
+    s9 = _lane_dot(L, j, 9)
+    s10 = _lane_dot(L, j, 10)
+    L[j + W * WX_OUT] = s0
+    L[j + W * (WX_OUT + 1)] = s1
+    L[j + W * (WX_OUT + 2)] = s2
+    L[j + W * (WX_OUT + 3)] = s3
+    L[j + W * (WX_OUT + 4)] = s4
+    L[j + W * (WX_OUT + 5)] = s5
+    L[j + W * (WX_OUT + 6)] = s6
+    L[j + W * (WX_OUT + 7)] = s7
+    L[j + W * (WX_OUT + 8)] = s8
+    L[j + W * (WX_OUT + 9)] = s9
+    L[j + W * (WX_OUT + 10)] = s10
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _solve_w(gh, Wp, Wd, Jc, x, tmp):
     """x <- W^-1 x for the block lower-triangular W (pump block first, then the drives with the p_s column).
-    Wp, Wd: the inverted blocks from invert_w; tmp: (11,) scratch."""
-    n = Wd.shape[0]
+    Wp, Wd: the inverted blocks from invert_w (Wd also holds the drives' right-hand sides and solutions);
+    Jc: (n, 11); tmp: (11,) scratch.
+
+    Per block of W drives: a scalar pass writes each drive's right-hand side into its lane, one loop over groups
+    of 4 lanes forms the products (vectorised: 4 drives per instruction; the per-group view makes every index a
+    small constant plus the lane, which the compiler sees as non-negative and in bounds), a scalar pass writes the
+    solutions back. Each lane's sums run in the order of the former per-drive loop: the same result."""
+    n = Jc.shape[0]
     for r in range(NPUMP):
         s = 0.0
         for c in range(NPUMP):
@@ -177,19 +239,24 @@ def _solve_w(gh, Wp, Wd, Jc, x, tmp):
     for r in range(NPUMP):
         x[r] = tmp[r]
     dps = gh * x[PS]
-    for i in range(n):
-        b = NPUMP + NDRV * i
-        for r in range(NDRV):
-            x[b + r] += dps * Jc[i, r]
-        # column form on the transposed inverse (rows of Wd[i] are columns of W^-1): contiguous axpys
-        for r in range(NDRV):
-            tmp[r] = 0.0
-        for c in range(NDRV):
-            xc = x[b + c]
+    for blk in range((n + W - 1) // W):
+        i0 = blk * W
+        o = blk * (WX_ROWS * W)
+        m = min(W, n - i0)
+        nl = (m + 3) // 4 * 4  # whole groups of 4 lanes; the unused ones copy the block's first drive
+        for jj in range(nl):
+            i = i0 + jj if jj < m else i0
+            b = NPUMP + NDRV * i
+            for c in range(NDRV):
+                Wd[o + jj + W * (WX_IN + c)] = x[b + c] + dps * Jc[i, c]
+        for g in range(nl // 4):
+            L = Wd[o + 4 * g:o + WX_ROWS * W]
+            for jj in range(4):
+                _lane_product(L, jj)
+        for jj in range(m):
+            b = NPUMP + NDRV * (i0 + jj)
             for r in range(NDRV):
-                tmp[r] += Wd[i, c, r] * xc
-        for r in range(NDRV):
-            x[b + r] = tmp[r]
+                x[b + r] = Wd[o + jj + W * (WX_OUT + r)]
 
 
 # ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3 as a W-method, L-stable, stiffly accurate.
@@ -229,6 +296,11 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     """
     n = D.shape[0]
     ns = y.shape[0]
+    # views without reference counts for the 5 right-hand sides and 4 solves per sub-step (rk.borrowed; the caller
+    # holds the arrays)
+    y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
+                                     borrowed(work), borrowed(O), borrowed(OG))
+    Wp, Wd, Jc, tmp = borrowed(Wp), borrowed(Wd), borrowed(Jc), borrowed(tmp)
     gamma = ROSW_GAMMA
     u0 = work[0]
     u1 = work[1]
