@@ -393,3 +393,21 @@ def test_equilibrium_newton_over_all_drives_matches_the_hybrid_method_drive_by_d
         xi = EQ._solve_drive_hybr(hs, hs.t, i, unknowns, scale, rate_scale, max_force[i], hs.U[i, M.U_L0],
                                   start[i], 1e-12, None)
         np.testing.assert_allclose(xi, x[i], rtol=1e-7, atol=1e-9)
+
+
+def test_radius_bound_is_an_upper_bound_that_closes_on_the_radius():
+    """Gelfand's formula from above: ||R^m||^(1/m) >= rho(R) for every m, and -> rho(R) as m grows; the start-up
+    check passes its margin step on the bound alone where it is at most 1."""
+    from exo_mj.hydraulics.stability import radius_bound
+
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        V = rng.standard_normal((30, 30))  # non-normal: eigenvectors far from orthogonal
+        lam = rng.uniform(-0.999, 0.999, 30)
+        R = V @ np.diag(lam) @ np.linalg.inv(V)
+        rho = np.abs(lam).max()
+        b = radius_bound(R)
+        assert rho * (1 - 1e-12) <= b <= rho * (1 + 1e-4)
+    jordan = np.eye(4) * 0.9 + np.eye(4, k=1) * 50.0  # defective: ||R^m|| ~ m^3 rho^m
+    assert 0.9 <= radius_bound(jordan) <= 0.9 * (1 + 1e-4)
+    assert radius_bound(np.zeros((3, 3))) == 0.0
