@@ -43,7 +43,7 @@ from exo_mj.hydraulics.layout import (
     G_LAPR, G_MKCRACK, G_MKFULL, G_MKK, G_P0UY, G_PCAV, G_PLEAK, G_PPO, G_PRELIEF, G_PRFULL, G_PRK, G_PRSET, G_QGEO,
     G_RSW, G_VLINE, G_VUY,
     G_XRSTOP, G_YMAX, ND, NDRV, NPUMP, NU,
-    O_FROD, S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_C2, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
+    S_PSET, U_A, U_ABIAS, U_C0, U_C1, U_C2, U_IBIAS, U_KPON, U_L0, U_L1, U_LA, U_LPH, U_LW, U_PH, U_W, V)
 
 INLINE = {"cache": True, "inline": "always"}
 
@@ -473,13 +473,14 @@ def rod_forces(z, v, pa, pb, par):
 
 
 @njit(**INLINE)
-def rod_accelerations(n, U, A, O, dydt):
+def rod_accelerations(n, U, A, F, dydt):
     """Rod accelerations (3.1): z_i'' = a_bias,i + sum_j A_ij F_rod,j (m/s^2), with the mobility A (n, n; 1/kg)
-    and the net rod forces F_rod in O[:, O_FROD] (N); written into dydt at each drive's rod velocity."""
+    and the net rod forces F_rod in F (n,; N; contiguous: read from the strided column O[:, O_FROD] the same sums
+    took ~4x longer); written into dydt at each drive's rod velocity."""
     for i in range(n):
         acc = U[i, U_ABIAS]
         for j in range(n):
-            acc += A[i, j] * O[j, O_FROD]
+            acc += A[i, j] * F[j]
         dydt[NPUMP + NDRV * i + V] = acc
 
 

@@ -68,8 +68,9 @@ FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 @njit(cache=True, inline="always")
 def lane_block_size(n):
-    """Length (float64 entries) of the lane block X of n drives (components' module docstring)."""
-    return ((n + W - 1) // W) * NROW * W
+    """Length (float64 entries) of the lane block X of n drives: the rows of lanes of every block of W drives
+    (components' module docstring), then the n net rod forces in drive order (contiguous, for the rod equation)."""
+    return ((n + W - 1) // W) * NROW * W + n
 
 
 @njit(cache=True, inline="always")
@@ -122,6 +123,7 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
     t0 = S[S_T0]
 
     q_drives = 0.0
+    fo = (n + W - 1) // W * (NROW * W)  # the rod forces in drive order after the lane rows (lane_block_size)
     # ---------------------------------------------------------------- drives: valve + cylinder force
     for blk in range((n + W - 1) // W):
         i0 = blk * W
@@ -150,9 +152,9 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
                                               amplifier_par(X, j), coil_par(X, j), edges_par(X, j),
                                               reduced_par(X, j), chambers_par(X, j), rod_par(X, j))
                 _lane_store(X, j, rates, extra)
-        q_drives += _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, y, dydt, O)
+        q_drives += _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, fo, y, dydt, O)
 
-    rod_accelerations(n, U, A, O, dydt)
+    rod_accelerations(n, U, A, X[fo:fo + n], dydt)
 
     # ---------------------------------------------------------------- pump and regulator, (4.1)-(4.6)
     xr = y[XR]
@@ -301,10 +303,10 @@ def _drive_direct(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, d, 
 
 
 @njit(cache=True, inline="always")
-def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, y, dydt, O):
+def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, fo, y, dydt, O):
     """Pass (3) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1): the make-up valves where a chamber is
     below p_open (Pa), the port relief valves where one is above p_relief (Pa), dydt, the rod forces O[:, O_FROD]
-    and (outputs) the rows of O. Returns the block's supply flow (m^3/s). Calls nothing with a branch that takes
+    and X[fo + i] and (outputs) the rows of O. Returns the block's supply flow (m^3/s). Calls nothing with a branch that takes
     an array inside its loop (see components: the readers)."""
     q_drives = 0.0
     for jj in range(m):
@@ -335,6 +337,7 @@ def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m,
         dydt[b + PA] = dpa
         dydt[b + PB] = dpb
         O[i, O_FROD] = X[j + W * R_FROD]
+        X[fo + i] = X[j + W * R_FROD]
         q_sup = X[j + W * R_QSUP]
         q_drives += q_sup
         if outputs:
