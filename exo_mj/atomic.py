@@ -49,10 +49,10 @@ def write_bytes_to(path, writer):
             os.fsync(f.fileno())
 
 
-def savefig(fig, path, dpi):
-    """``fig.savefig`` to ``path`` atomically."""
+def savefig(fig, path, dpi, **kwargs):
+    """``fig.savefig`` to ``path`` atomically (``kwargs`` go to savefig)."""
     with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
+        fig.savefig(tmp, dpi=dpi, **kwargs)
 
 
 def make_dir(path, what="--out"):

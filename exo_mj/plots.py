@@ -24,6 +24,7 @@ DPI = 120
 
 
 MAX_PLOT_POINTS = 6000  # samples per curve
+PNG_COMPRESSION = 1  # zlib level: at the default 6 the encoder took ~15 % of the plots' time, for 11 % smaller files
 
 
 def make_plots(run_dir, out_dir=None):
@@ -64,12 +65,15 @@ def make_plots(run_dir, out_dir=None):
         ("energy_flow.png", _energy_flow),
     ]
     written = []
-    for name, maker in makers:
-        fig = maker(run, t)
-        if fig is None:
-            continue
-        fig.suptitle(f"{fig.get_suptitle()} ({run.summary.get('scenario', run.path.name)})")
-        written.append(_save(fig, out / name))
+    # titles at a fixed height: matplotlib otherwise measures every axis's tick labels to place each title (a
+    # sixth of the plots' time here; the same images with the ticks below the axes)
+    with matplotlib.rc_context({"axes.titley": 1.0}):
+        for name, maker in makers:
+            fig = maker(run, t)
+            if fig is None:
+                continue
+            fig.suptitle(f"{fig.get_suptitle()} ({run.summary.get('scenario', run.path.name)})")
+            written.append(_save(fig, out / name))
     return written
 
 
@@ -87,7 +91,7 @@ def _energy_flow(run, t):
 def _save(fig, path):
     """Write the figure atomically (readers never see a partial PNG) and close it."""
     try:
-        atomic.savefig(fig, path, dpi=DPI)
+        atomic.savefig(fig, path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     finally:
         plt.close(fig)
     return path
