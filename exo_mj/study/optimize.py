@@ -39,9 +39,10 @@ PRESSURE_BOUNDS = (RELIEF, PORT_RELIEF)
 @dataclass(frozen=True)
 class Settings:
     """The validated ``[optimize]`` table: objectives (metrics of :data:`exo_mj.study.results.METRICS`, combined
-    over the scenarios as listed there), their directions, the sampler ("tpe": one objective, "nsga2": several),
-    seed, batch (trials asked and told together), constraints ((metric, upper bound in SI, "relief" or
-    "port_relief"), ...)."""
+    over the scenarios as listed there), their directions, the sampler ("tpe", the default for one objective, also
+    multi-objective; "nsga2", the default for several), seed, batch (trials asked and told together), constraints
+    ((metric, upper bound in SI, "relief" or "port_relief"), ...), population (NSGA-II's generation size; default
+    the batch)."""
 
     objectives: tuple
     directions: tuple
@@ -49,6 +50,7 @@ class Settings:
     seed: int
     batch: int
     constraints: tuple
+    population: int = 0
 
 
 def settings(study):
@@ -66,12 +68,14 @@ def settings(study):
     sampler = o.get("sampler", "tpe" if len(objs) == 1 else "nsga2")
     if sampler not in SAMPLERS:
         raise InputError(p, "optimize.sampler", f"{sampler!r} is not allowed; one of {', '.join(SAMPLERS)}")
-    if sampler == "tpe" and len(objs) > 1:
-        raise InputError(p, "optimize.sampler", "tpe here is single-objective; use nsga2 for several objectives")
     seed, batch = o.get("seed", 0), o.get("batch", 4)
-    for k, v, hi in (("seed", seed, 2**32 - 1), ("batch", batch, 1000)):
-        if isinstance(v, bool) or not isinstance(v, int) or not (0 if k == "seed" else 1) <= v <= hi:
-            raise InputError(p, f"optimize.{k}", f"must be an integer in [{0 if k == 'seed' else 1}, {hi}]")
+    population = o.get("population", batch)
+    for k, v, lo, hi in (("seed", seed, 0, 2**32 - 1), ("batch", batch, 1, 1000), ("population", population, 2, 10000)):
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise InputError(p, f"optimize.{k}", f"must be an integer in [{lo}, {hi}]")
+    if "population" in o and sampler != "nsga2":
+        raise InputError(p, "optimize.population", "is NSGA-II's generation size; this study's sampler is "
+                         f"{sampler}")
     cons = o.get("constraints", {})
     if not isinstance(cons, dict):
         raise InputError(p, "optimize.constraints", "must be a table metric = upper bound")
@@ -90,7 +94,7 @@ def settings(study):
     for a in study.axes:
         if not a.is_range and not all(isinstance(v, (bool, int, float, str)) for v in a.values):
             raise InputError(p, f"vary.{a.key}", "optimize takes lists of numbers, strings or booleans")
-    return Settings(tuple(objs), tuple(dirs), sampler, seed, batch, tuple(out))
+    return Settings(tuple(objs), tuple(dirs), sampler, seed, batch, tuple(out), population)
 
 
 def distributions(study):
@@ -148,8 +152,10 @@ def _sampler(st, first_trial):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # ExperimentalWarning of constraints_func in some Optuna versions
         if st.sampler == "tpe":
-            return optuna.samplers.TPESampler(seed=seed, constraints_func=cf)
-        return optuna.samplers.NSGAIISampler(seed=seed, constraints_func=cf, population_size=st.batch)
+            # multivariate: the bores and the pressure settings act together; constant liar: the trials of one
+            # batch are asked before any is told, and would otherwise crowd the same spot
+            return optuna.samplers.TPESampler(seed=seed, constraints_func=cf, multivariate=True, constant_liar=True)
+        return optuna.samplers.NSGAIISampler(seed=seed, constraints_func=cf, population_size=st.population or st.batch)
 
 
 def _owner():
