@@ -77,6 +77,10 @@ def _study(tmp_path, body, name="s.toml"):
     ('[vary]\nduration = [0.1]\n[sweep]\nsampling = "random"\n', ["sweep.sampling", "one of grid, sobol, lhs"]),
     ('[vary]\nduration = [0.1]\n[colours]\n', ["colours", "unknown table"]),
     ('[vary]\nduration = [0.1]\n[optimize]\nobjectives = ["beauty"]\n', ["optimize.objectives", "pump.energy_J"]),
+    ('[vary]\nduration = [0.1]\n[optimize]\nsampler = "tpe"\npopulation = 16\n', ["optimize.population",
+                                                                                "NSGA-II"]),
+    ('[vary]\nduration = [0.1]\n[optimize]\nsampler = "nsga2"\npopulation = 1\n', ["optimize.population",
+                                                                                  "[2, 10000]"]),
 ])
 def test_bad_study_files_are_one_line(tmp_path, capsys, body, fragments):
     p = _study(tmp_path, body)
