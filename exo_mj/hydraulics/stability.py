@@ -64,15 +64,16 @@ def rosw_spectral_radius(hs, h, J=None, bound_below=None):
     """Spectral radius of the ROS34PW2 amplification matrix at sub-step h (s), present operating point.
 
     bound_below: if given, first the cheaper upper bound :func:`radius_bound`; where that is at most
-    ``bound_below``, it is returned instead of the radius (for a pass / fail test against that level)."""
+    ``bound_below``, it is returned instead of the radius (for a pass / fail test against that level).
+    Returns (value, whether it is the bound)."""
     J = hs.jacobian() if J is None else J
     hs.refresh_jacobian(h)
     R = rosw_amplification(J, hs.block_jacobian_matrix(), h, hs.active_state_mask())
     if bound_below is not None:
         b = radius_bound(R)
         if b <= bound_below:
-            return b
-    return float(np.abs(np.linalg.eigvals(R)).max())
+            return b, True
+    return float(np.abs(np.linalg.eigvals(R)).max()), False
 
 
 def radius_bound(R, squarings=20):
@@ -81,7 +82,9 @@ def radius_bound(R, squarings=20):
 
     20 squarings (m ~ 1e6, ~4 ms at 116 states against ~11 ms for the eigenvalues) bring it within ~2e-5 of the
     radius of the stand-up's amplification matrix (0.99975 at 1.3 x 250 us): enough to pass a radius test at 1
-    without the eigenvalues; a bound above the test level says nothing, and the caller computes the radius."""
+    without the eigenvalues; a bound above the test level says nothing, and the caller computes the radius.
+    Why it converges slowly: the radius is the slowest mode's exp(h lambda) ~ 1 - 2e-4, and the eigenvector
+    matrix's condition number C enters as C^(1/m)."""
     X = np.array(R, float)
     log_bound = 0.0
     for i in range(squarings):
@@ -96,32 +99,33 @@ def radius_bound(R, squarings=20):
 
 
 def rosw_max_step(hs, h, margin, J, growth):
-    """(stable, h_ok, rho): whether sub-steps h and margin * h (s) are both stable at the Jacobian J, the largest
-    stable step (margin * h if stable, else on a halving ladder below h, for the error message) and the spectral
-    radius at h.
+    """(stable, h_ok, rho, rho_is_bound): whether sub-steps h and margin * h (s) are both stable at the Jacobian
+    J, the largest stable step (margin * h if stable, else on a halving ladder below h, for the error message), and
+    the spectral radius at h or, where that already passes, its upper bound :func:`radius_bound` (within ~2e-5
+    of it at the stand-up's start; rho_is_bound says which).
 
     Stable: the amplification matrix's spectral radius does not exceed the exact flow's growth exp(h growth), with
     growth = max(0, max Re lambda) (1 for a decaying network; a physically growing mode, such as a linearised arm
     mode the nonlinear loop holds, is not the integrator's fault, as in RK4's check). ``growth`` is a number or a
     function returning it, called only for a radius above 1 (the full spectrum it needs is the check's largest
-    cost, and a radius up to 1 passes whatever the growth). Leaves hs's W factored for h.
+    cost, and a radius up to 1 passes whatever the growth). The bound decides where it is at most 1 (the radius
+    is then too); above, the eigenvalues do. Leaves hs's W factored for h.
     """
-    def ok(step, bound=False):
-        # bound: the margin step's pass / fail alone (no radius reported): an upper bound of the radius may do
-        rho = rosw_spectral_radius(hs, step, J, bound_below=1.0 + 1e-9 if bound else None)
+    def ok(step):
+        rho, is_bound = rosw_spectral_radius(hs, step, J, bound_below=1.0 + 1e-9)
         if rho <= 1.0 + 1e-9:
-            return True, rho
+            return True, rho, is_bound
         g = growth() if callable(growth) else growth
-        return rho <= np.exp(g * step) + 1e-9, rho
+        return rho <= np.exp(g * step) + 1e-9, rho, is_bound
 
-    stable_margin, _ = ok(margin * h, bound=True)
-    stable, rho = ok(h)
+    stable_margin = ok(margin * h)[0]
+    stable, rho, is_bound = ok(h)
     if stable_margin and stable:
-        return True, margin * h, rho
+        return True, margin * h, rho, is_bound
     h_ok = h if stable else 0.5 * h
     while h_ok > 1e-7 and not ok(h_ok)[0]:
         h_ok *= 0.5
-    return False, h_ok, rho
+    return False, h_ok, rho, is_bound
 
 
 def _modes(ev, source):
@@ -164,10 +168,12 @@ def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_subst
         # the fastest and the largest real part from each drive and the pump alone (a few 11 x 11 problems); the
         # full spectrum only where the amplification test needs the growth allowance (below)
         info.update(_modes(_block_spectrum(J, mask, hs.n), "the drive and pump blocks, each alone"))
-        stable, h_max, rho = rosw_max_step(hs, h, margin, J, lambda: max(0.0, float(spectrum_of_j().real.max())))
+        stable, h_max, rho, is_bound = rosw_max_step(hs, h, margin, J,
+                                                     lambda: max(0.0, float(spectrum_of_j().real.max())))
         name = "ROS34PW2"
         detail = "couplings outside the block Jacobian, "
         info["rosw_spectral_radius"] = rho
+        info["rosw_spectral_radius_is_bound"] = is_bound  # Gelfand's upper bound where it passes (rosw_max_step)
         info["stable_at_margin"] = stable
     else:
         ev = spectrum_of_j()
