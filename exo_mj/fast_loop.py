@@ -28,7 +28,8 @@ from numba import njit
 from exo_mj import coupling_kernels as K
 from exo_mj import mjc
 from exo_mj.hydraulics.pressure_control import LoadSensing, control_step, required_body
-from exo_mj.hydraulics.rk import advance_rk4, borrowed
+from exo_mj.hydraulics.model import borrowed
+from exo_mj.hydraulics.rk import advance_rk4
 from exo_mj.hydraulics.rosw import ROSW_GAMMA, advance_rosw, block_jacobian, invert_w, makeup_switched
 from exo_mj.recorder import record_body_sample
 
@@ -141,7 +142,7 @@ def _hydraulics(ha, iv, fv):
     """All hydraulic sub-steps of one body step (as HydraulicSystem.step_rosw / step_rk4). Returns the code."""
     (y, U, hA, S, G, D, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply,
      tmp, f0, yp, fp, fd_scale, jac_pump, jac_drive, mk_idx, mk_open) = ha
-    # views without reference counts for the kernels below (rk.borrowed: ~70 atomic count updates per body step
+    # views without reference counts for the kernels below (model.borrowed: ~70 atomic count updates per body step
     # fewer); ha holds the arrays
     y, U, hA, S, G, D, work, O, OG, avg, avg_g = (borrowed(y), borrowed(U), borrowed(hA), borrowed(S), borrowed(G),
                                                   borrowed(D), borrowed(work), borrowed(O), borrowed(OG),

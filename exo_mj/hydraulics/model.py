@@ -34,7 +34,9 @@ single-file model, this module still re-exports the layout, the primitives and (
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sign, spos, ssqrt: re-exported)
     NROW, R_AREF, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB, R_U,
@@ -64,6 +66,31 @@ ON, OFF = 1, 0
 # The fastmath flags of the right-hand side and of the integrators' inner loops (the components inline into
 # rhs_lanes and compile with its flags).
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
+
+
+@intrinsic
+def borrowed(typingctx, arr):
+    """A view of the array arr (same data, shape and strides) that carries no reference count: its meminfo and
+    parent are NULL. numba increments and decrements the count of every array argument at a function's entry and
+    exits, an atomic instruction each (~28 per right-hand side, ~0.2 us of ~1.7); on a NULL meminfo these are a
+    null test. For the arrays a kernel hands to its callees many times per call (the stages' right-hand sides and
+    W-solves, the lane block in rhs_lanes): the view must not outlive arr, nor be returned to Python or stored."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(arr)(context, builder, value=args[0])
+        view = context.make_array(arr)(context, builder)
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        view.parent = cgutils.get_null_value(view.parent.type)
+        view.nitems = src.nitems
+        view.itemsize = src.itemsize
+        view.data = src.data
+        view.shape = src.shape
+        view.strides = src.strides
+        return view._getvalue()
+
+    return arr(arr), codegen
 
 
 @njit(cache=True, inline="always")
@@ -108,6 +135,7 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
     component is a call).
     """
     n = D.shape[0]
+    X = borrowed(X)  # its per-group views below without reference counts (the caller holds X)
     beta = G[G_BETA]
     pt = G[G_PT]
     pcav = G[G_PCAV]
@@ -183,30 +211,34 @@ def rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, outputs, X):
 @njit(cache=True, inline="always")
 def _gather(t, t0, y, X, o, i0, m, nl):
     """Pass (1) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1, nl lanes): states into their rows, the
-    reference (its sine once per distinct argument) and the external load. Unused lanes copy the first drive."""
+    reference (its sine once per distinct argument) and the external load. Unused lanes copy the first drive.
+    Per group of 4 lanes on a view from the group's first lane: every index is then a small constant plus the lane,
+    which the compiler sees as non-negative (no negative-index select per store)."""
     last = math.nan
     s = 0.0
     c = 0.0
-    for jj in range(nl):
-        i = i0 + jj if jj < m else i0
-        j = o + jj
-        b = NPUMP + NDRV * i
-        for k in range(NDRV):
-            X[j + W * (R_Y + k)] = y[b + k]
-        zref, vref, amp, w, arg = reference(t, t0, reference_par(X, j))
-        aref = X[j + W * (R_U + U_C2)]
-        if amp != 0.0:
-            if arg != last:  # drives with the same frequency and phase share the sine
-                s = math.sin(arg)
-                c = math.cos(arg)
-                last = arg
-            zref += amp * s
-            vref += amp * w * c
-            aref -= amp * w * w * s
-        X[j + W * R_ZREF] = zref
-        X[j + W * R_VREF] = vref
-        X[j + W * R_AREF] = aref
-        X[j + W * R_LOAD] = external_load(t, t0, load_par(X, j))
+    for g in range(nl // 4):
+        L = X[o + 4 * g:]
+        for jl in range(4):
+            jj = 4 * g + jl
+            i = i0 + jj if jj < m else i0
+            b = NPUMP + NDRV * i
+            for k in range(NDRV):
+                L[jl + W * (R_Y + k)] = y[b + k]
+            zref, vref, amp, w, arg = reference(t, t0, reference_par(L, jl))
+            aref = L[jl + W * (R_U + U_C2)]
+            if amp != 0.0:
+                if arg != last:  # drives with the same frequency and phase share the sine
+                    s = math.sin(arg)
+                    c = math.cos(arg)
+                    last = arg
+                zref += amp * s
+                vref += amp * w * c
+                aref -= amp * w * w * s
+            L[jl + W * R_ZREF] = zref
+            L[jl + W * R_VREF] = vref
+            L[jl + W * R_AREF] = aref
+            L[jl + W * R_LOAD] = external_load(t, t0, load_par(L, jl))
 
 
 @njit(cache=True, inline="always")
@@ -306,8 +338,8 @@ def _drive_direct(ps, pt, dpl, beta, pcav, voltage, st, amp, coil_p, edge_p, d, 
 def _scatter(ps, pt, beta, pcav, p_open, mk, p_relief, pr, outputs, X, o, i0, m, fo, y, dydt, O):
     """Pass (3) of rhs_lanes for the block at o (drives i0 .. i0 + m - 1): the make-up valves where a chamber is
     below p_open (Pa), the port relief valves where one is above p_relief (Pa), dydt, the rod forces O[:, O_FROD]
-    and X[fo + i] and (outputs) the rows of O. Returns the block's supply flow (m^3/s). Calls nothing with a branch that takes
-    an array inside its loop (see components: the readers)."""
+    and X[fo + i] and (outputs) the rows of O. Returns the block's supply flow (m^3/s). Calls nothing with a
+    branch that takes an array inside its loop (see components: the readers)."""
     q_drives = 0.0
     for jj in range(m):
         j = o + jj

@@ -12,37 +12,10 @@ The production method is ROS34PW2 (:mod:`exo_mj.hydraulics.rosw`), which shares 
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import njit
 
 from exo_mj.hydraulics.layout import DRIVE_PRESSURES, G_PCAV, NDRV, NO, NOG, NPUMP, PS, PUY
 from exo_mj.hydraulics.model import FASTMATH, FLAG, ON, lane_block_size, pack_lanes, rhs_lanes
-
-
-@intrinsic
-def borrowed(typingctx, arr):
-    """A view of the array arr (same data, shape and strides) that carries no reference count: its meminfo and
-    parent are NULL. numba increments and decrements the count of every array argument at a function's entry and
-    exits, an atomic instruction each (~28 per right-hand side, ~0.2 us of ~1.7); on a NULL meminfo these are a
-    null test. For the arrays a kernel hands to its callees many times per call (the stages' right-hand sides and
-    W-solves): the view must not outlive arr, nor be returned to Python or stored."""
-    if not isinstance(arr, types.Array):
-        return None
-
-    def codegen(context, builder, sig, args):
-        src = context.make_array(arr)(context, builder, value=args[0])
-        view = context.make_array(arr)(context, builder)
-        view.meminfo = cgutils.get_null_value(view.meminfo.type)
-        view.parent = cgutils.get_null_value(view.parent.type)
-        view.nitems = src.nitems
-        view.itemsize = src.itemsize
-        view.data = src.data
-        view.shape = src.shape
-        view.strides = src.strides
-        return view._getvalue()
-
-    return arr(arr), codegen
 
 
 @njit(cache=True)

@@ -20,8 +20,8 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import I_, NDRV, NPUMP, O_FROD, OMG, PHI, PS, PUY, G_PCAV, V, VR, VS, VY, XR, Y
-from exo_mj.hydraulics.model import FASTMATH, FLAG, OFF, ON, W, lane_block_size, pack_lanes, rhs_lanes
-from exo_mj.hydraulics.rk import accumulate, all_finite, borrowed, clamp_pressures, finish
+from exo_mj.hydraulics.model import FASTMATH, FLAG, OFF, ON, W, borrowed, lane_block_size, pack_lanes, rhs_lanes
+from exo_mj.hydraulics.rk import accumulate, all_finite, clamp_pressures, finish
 
 FD_REL = 1.0e-6  # finite-difference probe of the Jacobian, relative to each state's natural scale
 
@@ -56,7 +56,7 @@ def block_jacobian(t, y, G, S, D, U, A, scale, f0, yp, fp, O, OG, Jp, Jd, Jc):
     """
     n = D.shape[0]
     ns = y.shape[0]
-    # views without reference counts for the 13 calls (rk.borrowed; the caller holds the arrays)
+    # views without reference counts for the 13 calls (model.borrowed; the caller holds the arrays)
     y, G, S, D, U, A, f0, yp, fp, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U),
                                            borrowed(A), borrowed(f0), borrowed(yp), borrowed(fp), borrowed(O),
                                            borrowed(OG))
@@ -296,7 +296,7 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     """
     n = D.shape[0]
     ns = y.shape[0]
-    # views without reference counts for the 5 right-hand sides and 4 solves per sub-step (rk.borrowed; the caller
+    # views without reference counts for the 5 right-hand sides and 4 solves per sub-step (model.borrowed; the caller
     # holds the arrays)
     y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
                                      borrowed(work), borrowed(O), borrowed(OG))
