@@ -7,8 +7,8 @@ RK-Merson for reference. Ratios are measured in the same run.
 
 ``--against DIR`` compares this tree with another checkout DIR of the repository (for example a ``git worktree`` of
 an earlier commit): ``--rounds`` alternating pairs of processes, each running ``--quick`` (ROS34PW2 full level, the
-right-hand side, the Jacobian refresh) with ``exo_mj`` imported from its tree; medians per tree and the median of
-the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time, since on
+right-hand side, the Jacobian refresh, one W-solve) with ``exo_mj`` imported from its tree; medians per tree and the
+median of the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time, since on
 a loaded machine the CPU time of the process is the steadier figure. Each tree compiles once into its own
 subdirectory of the numba cache (the cache is keyed by the kernel sources).
 Usage: .venv/bin/python benchmarks/bench_hydraulics.py [--json] [--quick] [--against DIR [--rounds N]]
@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics import model as M
+from exo_mj.hydraulics import rosw as R
 from exo_mj.hydraulics.equilibrium import solve_equilibrium
 from exo_mj.hydraulics.network import HydraulicSystem
 
@@ -72,6 +73,17 @@ def _rhs_loop(n, t, y, G, S, D, U, A, dydt, O, OG):
 HAS_LANES = hasattr(M, "rhs_lanes")
 
 
+@njit(cache=False)
+def _solve_loop(n, gh, Wp, Wd, Jc, x0, x, tmp):
+    """n W-solves as each ROS34PW2 stage makes them (rosw._solve_w, same signature in the trees compared), each of
+    the right-hand side x0 copied into x first (the copy is timed with it)."""
+    for _ in range(n):
+        for k in range(x0.shape[0]):
+            x[k] = x0[k]
+        R._solve_w(gh, Wp, Wd, Jc, x, tmp)
+    return x[0]
+
+
 def per_call_us(f, n, clock, repeats=5):
     """Median over repeats of the time of f(n) / n, in us."""
     times = []
@@ -84,7 +96,8 @@ def per_call_us(f, n, clock, repeats=5):
 
 def quick(substep):
     """The figures compared by --against: ROS34PW2 at the full level (real-time factor by wall and CPU clock),
-    one stage right-hand side in a compiled loop and one called from Python, one Jacobian refresh (us, CPU)."""
+    one stage right-hand side in a compiled loop and one called from Python, one Jacobian refresh, one stage's
+    W-solve in a compiled loop (us, CPU)."""
     out = {}
     hs = system("full")
     hs.step_rosw(1e-3, substep)
@@ -104,6 +117,12 @@ def quick(substep):
     out["rhs_call_from_python_us_cpu"] = per_call_us(from_python, 5000, time.thread_time)
     out["jacobian_refresh_us_cpu"] = per_call_us(lambda n: [hs.refresh_jacobian(substep) for _ in range(n)], 500,
                                                  time.thread_time)
+    gh = R.ROSW_GAMMA * substep  # one stage's solve: x0 = gamma h f at the state, W from the refresh above
+    M.rhs(hs.t, y, hs.G, hs.S, hs.D, hs.U, hs.A, d, O, OG)
+    x0, x = gh * d, np.empty_like(d)
+    sargs = (gh, hs._winv_pump, hs._winv_drive, hs.jac_supply, x0, x, hs._tmp)
+    _solve_loop(10, *sargs)
+    out["w_solve_us_cpu"] = per_call_us(lambda n: _solve_loop(n, *sargs), 20000, time.thread_time)
     return out
 
 
