@@ -8,8 +8,8 @@ RK-Merson for reference. Ratios are measured in the same run.
 ``--against DIR`` compares this tree with another checkout DIR of the repository (for example a ``git worktree`` of
 an earlier commit): ``--rounds`` alternating pairs of processes, each running ``--quick`` (ROS34PW2 full level, the
 right-hand side, the Jacobian refresh, one W-solve) with ``exo_mj`` imported from its tree; medians per tree and the
-median of the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time, since on
-a loaded machine the CPU time of the process is the steadier figure. Each tree compiles once into its own
+median of the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time,
+since on a loaded machine the CPU time of the process is the steadier figure. Each tree compiles once into its own
 subdirectory of the numba cache (the cache is keyed by the kernel sources).
 Usage: .venv/bin/python benchmarks/bench_hydraulics.py [--json] [--quick] [--against DIR [--rounds N]]
 """
