@@ -81,6 +81,7 @@ def _study(tmp_path, body, name="s.toml"):
                                                                                 "NSGA-II"]),
     ('[vary]\nduration = [0.1]\n[optimize]\nsampler = "nsga2"\npopulation = 1\n', ["optimize.population",
                                                                                   "[2, 10000]"]),
+    ('[vary]\nduration = [0.1]\n[optimize]\nbest = "beauty"\n', ["optimize.best", "'utopia' or one of"]),
 ])
 def test_bad_study_files_are_one_line(tmp_path, capsys, body, fragments):
     p = _study(tmp_path, body)
@@ -391,3 +392,27 @@ def test_optimize_smoke_writes_trials_pareto_and_a_runnable_best(tmp_path, capsy
         assert code == 0, err
     assert table(one / "trials.csv", 1) == table(out / "trials.csv", 1)
     assert len(list((one / "points").glob("*.json"))) == 4  # each trial's run once
+
+
+def test_best_trial_nearest_the_utopia_point_or_best_in_one_objective():
+    """best.toml's trial: on a front of (energy J, tracking m) the one nearest the utopia point with both scaled over
+    the front, or with ``[optimize] best = "pump.energy_J"`` the feasible trial of least energy; an infeasible
+    trial is never it, however good its values."""
+    import optuna
+
+    from exo_mj.study import optimize
+
+    def trial(n, energy, rms, violation=-1.0):
+        t = optuna.trial.create_trial(values=[energy, rms], user_attrs={"constraints": [violation]})
+        t.number = n
+        return t
+
+    trials = [trial(0, 10.0, 1.9), trial(1, 20.0, 1.0), trial(2, 15.0, 1.5), trial(3, 5.0, 0.5, violation=1.0)]
+    st = optimize.Settings(("pump.energy_J", "worst_rms_tracking_m"), ("minimize", "minimize"), "nsga2", 0, 4,
+                           (("worst_rms_tracking_m", 2e-3),))
+    # scaled over the front: trial 0 (0, 1), trial 1 (1, 0), trial 2 (0.5, 0.56): nearest the utopia point (0, 0)
+    assert optimize.best_trial(st, trials)[0].number == 2
+    least = optimize.Settings(st.objectives, st.directions, st.sampler, st.seed, st.batch, st.constraints, 4,
+                              "pump.energy_J")
+    best, note = optimize.best_trial(least, trials)
+    assert best.number == 0 and note == "feasible trial of least pump.energy_J"

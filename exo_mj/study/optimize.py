@@ -34,6 +34,7 @@ RELIEF = "relief"  # constraint bound: each scenario's pump.relief_pressure
 # (the pump relief where they are not fitted): a chamber above it has outrun the valves' rated flow
 PORT_RELIEF = "port_relief"
 PRESSURE_BOUNDS = (RELIEF, PORT_RELIEF)
+UTOPIA = "utopia"  # [optimize] best: the feasible front's trial nearest the utopia point
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class Settings:
     over the scenarios as listed there), their directions, the sampler ("tpe", the default for one objective, also
     multi-objective; "nsga2", the default for several), seed, batch (trials asked and told together), constraints
     ((metric, upper bound in SI, "relief" or "port_relief"), ...), population (NSGA-II's generation size; default
-    the batch)."""
+    the batch), best (which trial best.toml holds: "utopia", or an objective: the feasible trial best in it)."""
 
     objectives: tuple
     directions: tuple
@@ -51,6 +52,7 @@ class Settings:
     batch: int
     constraints: tuple
     population: int = 0
+    best: str = "utopia"
 
 
 def settings(study):
@@ -73,6 +75,10 @@ def settings(study):
     for k, v, lo, hi in (("seed", seed, 0, 2**32 - 1), ("batch", batch, 1, 1000), ("population", population, 2, 10000)):
         if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
             raise InputError(p, f"optimize.{k}", f"must be an integer in [{lo}, {hi}]")
+    best = o.get("best", UTOPIA)
+    if best != UTOPIA and best not in objs:
+        raise InputError(p, "optimize.best", f"{best!r} is not allowed; {UTOPIA!r} or one of the objectives "
+                         f"({', '.join(objs)})")
     if "population" in o and sampler != "nsga2":
         raise InputError(p, "optimize.population", "is NSGA-II's generation size; this study's sampler is "
                          f"{sampler}")
@@ -94,7 +100,7 @@ def settings(study):
     for a in study.axes:
         if not a.is_range and not all(isinstance(v, (bool, int, float, str)) for v in a.values):
             raise InputError(p, f"vary.{a.key}", "optimize takes lists of numbers, strings or booleans")
-    return Settings(tuple(objs), tuple(dirs), sampler, seed, batch, tuple(out), population)
+    return Settings(tuple(objs), tuple(dirs), sampler, seed, batch, tuple(out), population, best)
 
 
 def distributions(study):
@@ -338,7 +344,8 @@ def front(points):
 
 def best_trial(st, trials):
     """(trial, note): the feasible trial with the best objective (one objective) or the feasible front's trial
-    nearest the utopia point with each objective scaled to [0, 1] over the front (several); without a feasible
+    nearest the utopia point with each objective scaled to [0, 1] over the front (several; with ``[optimize] best``
+    an objective: the feasible trial best in it); without a feasible
     trial, the completed trial of least constraint violation. (None, note) when no trial completed."""
     done = [t for t in trials if t.state.name == "COMPLETE"]
     if not done:
@@ -351,6 +358,10 @@ def best_trial(st, trials):
     pts = [[s * v for s, v in zip(sign, t.values)] for t in feas]
     if len(sign) == 1:
         return min(zip(pts, feas), key=lambda pt: (pt[0][0], pt[1].number))[1], "best feasible trial"
+    if st.best != UTOPIA:  # the feasible trial best in one objective (ties: the earlier trial)
+        k = st.objectives.index(st.best)
+        word = "least" if sign[k] > 0 else "greatest"
+        return min(zip(pts, feas), key=lambda pt: (pt[0][k], pt[1].number))[1], f"feasible trial of {word} {st.best}"
     idx = front(pts)
     lo = [min(pts[i][k] for i in idx) for k in range(len(sign))]
     hi = [max(pts[i][k] for i in idx) for k in range(len(sign))]

@@ -24,7 +24,8 @@ SOLVE_CACHES = ("study", "user", "off")
 #: study-file tables and their keys
 TABLES = {"study": ("name", "description", "base", "set", "solve_cache"),
           "sweep": ("sampling", "n", "seed"),
-          "optimize": ("objectives", "directions", "sampler", "seed", "batch", "population", "constraints")}
+          "optimize": ("objectives", "directions", "sampler", "seed", "batch", "population", "best",
+                       "constraints")}
 _RANGE_KEYS = ("lo", "hi", "levels", "scale")
 #: cylinder parameters fixed by the body model for body-driven modes (MJCF tendon ranges)
 BODY_FIXED_PARAMS = ("stroke", "dead_length")
