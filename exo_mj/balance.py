@@ -45,6 +45,9 @@ from scipy.interpolate import CubicSpline
 from exo_mj import motion
 
 GRAVITY = 9.81
+#: the stance heel-off's start (fraction of the cycle): people's heel rises from about 40 % of the cycle, 10-15 deg up
+#: at the opposite heel strike (Perry's terminal stance, docs/sources.md#gait-events)
+HEEL_OFF_START = 0.40
 
 
 def _inertia_yy(model):
@@ -155,9 +158,11 @@ def multibody_zmp(mass, Iyy, com, ang, dt, shift):
     return num / (mass.sum() * (zdd[1:-1] + GRAVITY))
 
 
-def _full_cycle(kin, model, q_half, n):
+def _full_cycle(kin, model, q_half, n, heel_off=None):
     """Body centres of mass and pitches over one whole cycle in world coordinates (left heel at x = 0 first), from
-    the first half cycle ``q_half`` (n, nq) and its mirror image (right leads). Returns (com, ang, feet, step)."""
+    the first half cycle ``q_half`` (n, nq) and its mirror image (right leads); ``heel_off`` (n,) bool: the samples
+    where the stance foot pivots on its toe (the toe held where the flat foot had it). Returns (com, ang, feet,
+    step)."""
     q2 = q_half.copy()
     for j in ("hip", "knee", "ankle"):
         q2[:, kin.adr["left", j]], q2[:, kin.adr["right", j]] = (q_half[:, kin.adr["right", j]],
@@ -169,24 +174,45 @@ def _full_cycle(kin, model, q_half, n):
     lh, lt, rh, rt = kin.corners(qa)
     ang, com = kin.bodies(qa)
     step = lh[0, 0] - rh[0, 0]  # heel to heel at the left heel strike
+    if heel_off is not None and heel_off.any():  # the trailing heel is up there: heel to heel of the flat feet
+        step = lh[0, 0] - rt[0, 0] + np.hypot(*(lt[0] - lh[0]))
     origin = np.where(np.arange(2 * n)[:, None] < n, -lh, np.array([step, 0.0]) - rh)
+    if heel_off is not None and heel_off.any():
+        ho = np.concatenate([heel_off, heel_off])[:, None]
+        foot_len = np.hypot(*(lt[0] - lh[0]))  # heel to toe of the rigid foot (m)
+        toe_origin = np.where(np.arange(2 * n)[:, None] < n, np.array([foot_len, 0.0]) - lt,
+                              np.array([step + foot_len, 0.0]) - rt)
+        origin = np.where(ho, toe_origin, origin)
     com = com + origin[:, None, :]
     feet = [c + origin for c in (lh, lt, rh, rt)]
     return com, ang, feet, step
 
 
-def _support_bounds(ds, wlh, wlt, wrt, n):
+def _support_bounds(ds, wlh, wlt, wrt, n, heel_off=None, margin=0.0):
     """The support's rear and front edge (m, world x) over the first half cycle: trailing right toe to leading
-    left heel in double support (``ds``), the left sole in single support."""
-    return np.where(ds, wrt[:n, 0], wlh[:n, 0]), np.where(ds, wlh[:n, 0], wlt[:n, 0])
+    left heel in double support (``ds``), the left sole in single support; in the stance heel-off (``heel_off``
+    (n,) bool) the toe line alone, widened by ``margin`` each side so that the planner's margin targets it."""
+    lo, hi = np.where(ds, wrt[:n, 0], wlh[:n, 0]), np.where(ds, wlh[:n, 0], wlt[:n, 0])
+    if heel_off is not None and heel_off.any():
+        lo, hi = np.where(heel_off, wlt[:n, 0] - margin, lo), np.where(heel_off, wlt[:n, 0] + margin, hi)
+    return lo, hi
 
 
-def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15):
+def _heel_off_profile(phases, heel_off, start):
+    """The stance foot's heel-off pitch (k,) (rad, > 0 heel up) at half-cycle phases: heel_off s^2,
+    s = (phase - start) / (0.5 - start) clipped to [0, 1] (zero rate at its start, heel_off at the heel strike)."""
+    return heel_off * np.clip((phases - start) / (0.5 - start), 0.0, 1.0) ** 2
+
+
+def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel_off=0.0,
+                      heel_off_start=HEEL_OFF_START):
     """The planner's walk over the half cycle as a function of its unknowns u (:func:`plan_walk`): returns
     ``half_cycle(u, phases)`` -> (q (k, nq), closure residual (k,), leading foot pitch at heel strike (rad), trailing
     knee's departure from the table at heel strike (rad)) and ``table(joint, ph, nu=0)`` (the gait table, rad).
     FF: foot flat = trailing toe-off (fraction of the cycle); d_ph: the phase step of the one-sided slopes at the
-    events; knee_fade: fraction of the cycle over which the trailing knee's departure fades out in the swing."""
+    events; knee_fade: fraction of the cycle over which the trailing knee's departure fades out in the swing;
+    heel_off (rad): the stance heel-off in terminal stance (:func:`_heel_off_profile` from ``heel_off_start``; the
+    stance foot pivots on its toe), 0: the stance sole flat to the end of the single support."""
     kp = np.arange(n_pitch) * 0.5 / n_pitch
     swing_lo, swing_hi = 0.5 + FF, 1.0
     ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
@@ -245,6 +271,8 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15):
         phR = (phases + 0.5) % 1.0
         phR = np.where(phR < 1e-12, 1.0, phR)
         q[:, aL] = kin.flat_ankle(q, "left")
+        if heel_off:  # terminal stance: the stance ankle plantarflexes, the foot pivots on its toe
+            q[:, aL] -= _heel_off_profile(phases, heel_off, heel_off_start)
         q[:, aR] = sp_ank(phR) + swing(np.clip(phR, swing_lo, 1.0))
         q[:, kR] += knee(np.clip(phR, swing_lo, 1.0))
         res = np.zeros(len(phases))
@@ -259,14 +287,18 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15):
 
 def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal=0.08, zmp_margin=0.03,
               clearance=motion.SWING_CLEARANCE, arm_swing=0.3, elbow=0.35, max_nfev=60, max_ankle_rate=3.0,
-              foot_flat=motion.FOOT_FLAT, start_phase=0.3, start_margin=0.08, u0=None):
+              foot_flat=motion.FOOT_FLAT, start_phase=0.3, start_margin=0.08, u0=None, heel_off=0.0,
+              heel_off_start=HEEL_OFF_START):
     """Solve the dynamically consistent walk (module docstring). Returns a :class:`exo_mj.motion.WalkSolution`
     (pitch(phase) period 0.5, ankle_offset(leg phase) period 1) whose ``info`` holds the step, the closure
     residuals, the planned ZMP margins (m), the largest planned ankle rate (rad/s) and knee departure (deg).
 
     Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
     knots (rad), the shape c of the heel rocker and the step s0 (m); ``u0`` a warm start. ankle_offset(leg phase)
-    is (k, 2): the ankle's and the knee's departure from the gait table (rad)."""
+    is (k, 2): the ankle's and the knee's departure from the gait table (rad). ``heel_off`` (rad, 0: off): the stance
+    heel-off in terminal stance from ``heel_off_start`` (fraction of the cycle; :func:`_heel_off_profile`): the
+    stance foot pivots on its toe, the ZMP is held at the toe there, the trailing foot lands the double support
+    with that pitch, the swing foot's clearance and landing are measured from the toe's floor level."""
     from scipy.optimize import least_squares
 
     kin = _Kin(model, arm_swing, elbow)
@@ -278,7 +310,9 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     dtp = stride_time / (2 * n)
     aL, aR, P, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.pitch, kin.adr["right", "knee"]
     ankle_lo, ankle_hi = model.jnt_range[model.joint("left_ankle").id] + np.array([0.03, -0.03])
-    half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing)
+    half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing, heel_off=heel_off, heel_off_start=heel_off_start)
+    ho = (half >= heel_off_start) if heel_off else np.zeros(n, bool)  # samples of the heel-off (the toe carries)
+    psi_hs = float(_heel_off_profile(np.array([0.5]), heel_off, heel_off_start)[0])  # its pitch at heel strike
     mass = kin.pl.mass
     clear = clearance * np.sin(np.pi * np.clip((half - FF) / (0.5 - FF), 0, 1)) ** 0.5
 
@@ -292,16 +326,19 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
         r = []
         # heel strike: the trailing foot still flat (its heel down) and its knee the table's when the heel lands
-        r.append([300 * (rh[0, 1] - rt[0, 1]), 30 * kdev0])
+        foot_len = np.hypot(*(rt[0] - rh[0]))
+        r.append([300 * (rh[0, 1] - rt[0, 1] - foot_len * np.sin(psi_hs)), 30 * kdev0])
         # ... and the swing heel of the single support's end is where the double support puts it: on the floor,
         # s0 ahead of the stance toe (no early landing, no jump at the event)
         elh, elt, erh, _ = kin.corners(half_cycle(u, np.array([0.5 - 1e-9]))[0])
-        r.append([300 * (erh[0, 1] - elh[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - u[-1])])
+        efloor = elt if heel_off else elh  # the stance foot's floor level: its toe in heel-off
+        r.append([300 * (erh[0, 1] - efloor[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - u[-1])])
         # the leading foot lands toe up (at least 5 deg), trailing heel above its toe in double support
         r.append([100 * min(-beta0 - np.radians(5.0), 0.0)])
         r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))
         # swing foot clear of the floor in single support
-        r.append(300 * np.minimum(np.minimum(rh[ss, 1], rt[ss, 1]) - lh[ss, 1] - clear[ss], 0))
+        floor = np.where(ho, lt[:, 1], lh[:, 1])  # the stance foot's lowest corner
+        r.append(300 * np.minimum(np.minimum(rh[ss, 1], rt[ss, 1]) - floor[ss] - clear[ss], 0))
         # ankle rates continuous across heel strike (the leading and the trailing ankle; rad per sample)
         for i in (0, n):
             a = np.roll(ankle, -i)
@@ -319,12 +356,12 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         p = np.concatenate([q[-1:, P], q[:, P], q[:1, P]])
         r.append(0.05 * (p[2:] - 2 * p[1:-1] + p[:-2]) / dtp**2)
         # ZMP inside the support with a margin; the support carries at least half the weight (no near fall)
-        com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n)
+        com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
         zc = com[:, :, 1] @ mass / mass.sum()
         zdd = (np.roll(zc, -1) - 2 * zc + np.roll(zc, 1)) / dtp**2
         r.append(30 * np.minimum(zdd / GRAVITY + 0.5, 0))
         zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
-        lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
+        lo, hi = _support_bounds(ds, wlh, wlt, wrt, n, ho, zmp_margin)
         # the walk starts from rest at ``start_phase`` (motion.start_phase): the centre of mass over the stance
         # sole there, ``start_margin`` inside its edges (it stands by itself)
         i0 = int(round(start_phase * 2 * n)) % n
@@ -356,18 +393,20 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kR]])
     dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)  # (8n, 2) rad
     offset = CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic")
-    com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n)
+    com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
     zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
     lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
+    if heel_off:  # the toe line carries alone: the margin there is the ZMP's distance to it (negative off it)
+        lo = np.where(ho, wlt[:n, 0], lo)
     margin = np.minimum(zmp - lo, hi - zmp)
     rate = np.diff(np.append(ankle, ankle[0])) / dtp
     info = dict(cost=float(sol.cost), nfev=int(sol.nfev), message=sol.message, step=float(step),
-                ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss, 1] - lt[ss, 1]).max() * 1e3),
+                ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss & ~ho, 1] - lt[ss & ~ho, 1]).max() * 1e3),
                 zmp_min_margin_m=float(margin.min()), zmp_margin_ds_m=float(margin[ds].min()),
                 zmp_margin_ss_m=float(margin[ss].min()), s0=float(u[-1]), rocker_c=float(u[-2]),
                 heel_strike_foot_pitch_deg=float(np.degrees(beta0)), max_ankle_rate=float(np.abs(rate).max()),
                 max_knee_departure_deg=float(np.degrees(np.abs(dev[:, 1]).max())),
-                u=[float(x) for x in u])
+                heel_off=float(heel_off), heel_off_start=float(heel_off_start), u=[float(x) for x in u])
     return motion.WalkSolution(pf, offset, info)
 
 
@@ -376,36 +415,40 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "solves"
 
 
-def _inputs(model, stride_time, arm_swing, elbow):
+def _inputs(model, stride_time, arm_swing, elbow, heel_off=0.0):
     from exo_mj import solve_cache
 
-    return {"model": solve_cache.model_digest(model), "stride_time": stride_time, "arm_swing": arm_swing,
-            "elbow": elbow, "code": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}
+    inputs = {"model": solve_cache.model_digest(model), "stride_time": stride_time, "arm_swing": arm_swing,
+              "elbow": elbow, "code": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}
+    if heel_off:  # (absent when off: the key of a plan without heel-off has the former fields only)
+        inputs["heel_off"] = heel_off
+    return inputs
 
 
-def shipped_path(model, stride_time, arm_swing=0.3, elbow=0.35):
+def shipped_path(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
     """Where the shipped plan of these inputs lives (it may not exist)."""
     from exo_mj import solve_cache
 
-    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow))
+    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off))
     return SHIPPED / f"walk_zmp-{key[:40]}.npz"
 
 
-def planned_walk(model, stride_time, arm_swing=0.3, elbow=0.35):
+def planned_walk(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
     """:func:`plan_walk` from the shipped plan of the same key, else through the on-disk solve cache
     (exo_mj.solve_cache; the key includes this file's code). The solve takes about a minute."""
     from exo_mj import solve_cache
 
-    shipped = shipped_path(model, stride_time, arm_swing, elbow)
+    shipped = shipped_path(model, stride_time, arm_swing, elbow, heel_off)
     if shipped.is_file():
         with np.load(shipped, allow_pickle=False) as z:
             return solve_cache._decode_walk({k: z[k] for k in z.files})
-    return solve_cache.cached("walk_zmp", _inputs(model, stride_time, arm_swing, elbow),
-                              lambda: plan_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow),
+    return solve_cache.cached("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off),
+                              lambda: plan_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow,
+                                                heel_off=heel_off),
                               solve_cache._encode_walk, solve_cache._decode_walk)
 
 
-def ship(model, stride_time, arm_swing=0.3, elbow=0.35):
+def ship(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
     """Solve (or take from the cache) and write the shipped plan; returns its path
     (``python -c "from exo_mj import balance, body; balance.ship(body.load_model(payload_kg=0.0, fuse_static=True),
     1.8)"`` for the default walk)."""
@@ -413,8 +456,8 @@ def ship(model, stride_time, arm_swing=0.3, elbow=0.35):
 
     from exo_mj import atomic, solve_cache
 
-    sol = planned_walk(model, stride_time, arm_swing, elbow)
-    path = shipped_path(model, stride_time, arm_swing, elbow)
+    sol = planned_walk(model, stride_time, arm_swing, elbow, heel_off)
+    path = shipped_path(model, stride_time, arm_swing, elbow, heel_off)
     atomic.make_dir(path.parent, "shipped plans")
     buf = io.BytesIO()
     np.savez(buf, **solve_cache._encode_walk(sol))

@@ -279,24 +279,28 @@ def summarize(model, ch, skip=0.0):
     }
 
 
-def heel_strike_landing(model, stride_time=1.8, heel_off=0.0, start=0.40, d=1e-4):
-    """The planned walk's heel strike on the planner's own model (exo_mj.balance, the shipped or cached plan), with
-    an optional stance heel-off prescribed on top of it (no re-solve): the stance ankle plantarflexed by
-    heel_off s^2, s = (phase - start) / (0.5 - start), the stance foot pivoting on its toe (docs/balance.md, session 5).
-    Returns (swing heel height above the floor (m), its velocity relative to the floor (x, z) (m/s), the pelvis
-    velocity relative to the floor (x, z) (m/s), the singular values of the swing heel's Jacobian over the swing hip
-    and knee (m/rad)) at 50 %- of the cycle; one-sided differences over ``d`` of the cycle."""
+def heel_strike_landing(model, stride_time=1.8, heel_off=0.0, start=0.40, d=1e-4, plan_heel_off=0.0):
+    """The planned walk's heel strike on the planner's own model (exo_mj.balance, the shipped or cached plan of
+    ``plan_heel_off``, its own heel-off included), with an optional further stance heel-off prescribed on top of it
+    (no re-solve): the stance ankle plantarflexed by heel_off s^2, s = (phase - start) / (0.5 - start), the stance
+    foot pivoting on its toe (docs/balance.md, session 5). Returns (swing heel height above the floor (m), its
+    velocity relative to the floor (x, z) (m/s), the pelvis velocity relative to the floor (x, z) (m/s), the
+    singular values of the swing heel's Jacobian over the swing hip and knee (m/rad)) at 50 %- of the cycle;
+    one-sided differences over ``d`` of the cycle."""
     from exo_mj import balance, motion
 
-    sol = balance.planned_walk(model, stride_time)
+    sol = balance.planned_walk(model, stride_time, heel_off=plan_heel_off)
     u = np.array(sol.info["u"])
     kin = balance._Kin(model, 0.3, 0.35)
-    half_cycle, _ = balance._half_cycle_model(kin, motion.FOOT_FLAT, 10, 6)
+    own = sol.info.get("heel_off", 0.0)
+    half_cycle, _ = balance._half_cycle_model(kin, motion.FOOT_FLAT, 10, 6, heel_off=own,
+                                              heel_off_start=sol.info.get("heel_off_start", balance.HEEL_OFF_START))
     ph = np.array([0.5 - d - 1e-9, 0.5 - 1e-9])
     q = half_cycle(u, ph)[0]
     q[:, kin.adr["left", "ankle"]] -= heel_off * np.clip((ph - start) / (0.5 - start), 0.0, 1.0) ** 2
+    lifted = heel_off > 0 or own > 0
     lh, lt, rh, rt = kin.corners(q)
-    floor = lt if heel_off > 0 else lh  # the stance foot's point on the floor
+    floor = lt if lifted else lh  # the stance foot's point on the floor
     rel = rh - floor
     v_heel = (rel[1] - rel[0]) / d / stride_time
     v_pelvis = -(floor[1] - floor[0]) / d / stride_time
@@ -305,5 +309,5 @@ def heel_strike_landing(model, stride_time=1.8, heel_off=0.0, start=0.40, d=1e-4
         qq = q[1:].copy()
         qq[:, kin.adr["right", j]] += 1e-6
         c2 = kin.corners(qq)
-        J[:, c] = ((c2[2] - (c2[1] if heel_off > 0 else c2[0]))[0] - rel[1]) / 1e-6
+        J[:, c] = ((c2[2] - (c2[1] if lifted else c2[0]))[0] - rel[1]) / 1e-6
     return float(rel[1, 1]), v_heel, v_pelvis, np.linalg.svd(J, compute_uv=False)

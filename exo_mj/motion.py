@@ -410,8 +410,12 @@ def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, soluti
     q0 = body.keyframe_qpos(model, "walk_start")
     # heel strikes every half cycle, the step being the heel-to-heel distance at heel strike
     q_hs = walk_angles(model, np.array([0.0]), sol.pitch, sol.ankle_offset, arm_swing, elbow)
-    (h0, _), (h1, _) = pl.feet(q_hs)[0]
+    (h0, t0), (h1, t1) = pl.feet(q_hs)[0]
     step = float(h0[0, 0] - h1[0, 0])
+    heel_off = sol.info.get("heel_off", 0.0) if isinstance(sol.info, dict) else 0.0
+    if heel_off:  # the trailing heel is already up at heel strike (exo_mj.balance): heel to heel of the flat feet
+        foot_len = float(np.hypot(*(t0[0] - h0[0])))
+        step = float(h0[0, 0] - t1[0, 0]) + foot_len
     q = np.empty((len(t), model.nq))
     chunk = 4096  # the vectorised kinematics use ~5 kB per sample: bound the temporaries of long walks
     for a in range(0, len(t), chunk):
@@ -423,6 +427,10 @@ def walk(model, dt, duration, stride_time=1.6, arm_swing=0.3, elbow=0.35, soluti
         qc[:, az] = -lowest - model.body_pos[model.body("pelvis").id][2]  # root_z = 0: pelvis frame at its body pos
         n_step = np.floor(tc / (0.5 * stride_time) + 1e-9)
         heel_rel = np.where(n_step % 2 == 0, lh[:, 0], rh[:, 0])
+        if heel_off:  # in the stance heel-off the toe carries: keep it where the flat foot had it
+            lifted = (phase % 0.5) >= sol.info["heel_off_start"]
+            toe_rel = np.where(n_step % 2 == 0, lt[:, 0], rt[:, 0]) - foot_len
+            heel_rel = np.where(lifted, toe_rel, heel_rel)
         qc[:, ax] = float(q0[ax] + h0[0, 0]) + n_step * step - heel_rel
         q[a:a + chunk] = qc
     lengths = body.joint_reference_to_lengths(model, q)
@@ -462,6 +470,7 @@ def walk_gait(model, motion, dt, duration):
     if motion.walk_plan == "zmp":  # the dynamically consistent plan (exo_mj.balance)
         from exo_mj import balance
 
-        solution = balance.planned_walk(model, motion.stride_time, arm_swing=motion.arm_swing)
+        solution = balance.planned_walk(model, motion.stride_time, arm_swing=motion.arm_swing,
+                                        heel_off=motion.heel_off)
     return walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing, solution=solution,
                 start_ramp=motion.start_ramp, start_phase=motion.start_phase)

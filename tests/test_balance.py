@@ -86,6 +86,33 @@ def test_double_support_closes_exactly(model):
     np.testing.assert_allclose(lh[:, 1], rt[:, 1], atol=1e-9)
 
 
+def test_stance_heel_off_pivots_on_the_toe(model):
+    """The planner's stance heel-off (balance._heel_off_profile): the stance foot's pitch is heel_off s^2 from its
+    start to the heel strike, and in the planner's world frame (balance._full_cycle) its toe stays where the flat
+    foot had it, on the floor, while the heel rises by the foot length times sin(pitch) (to round-off)."""
+    kin = balance._Kin(model, 0.3, 0.35)
+    half_cycle, _ = balance._half_cycle_model(kin, motion.FOOT_FLAT, 10, 6, heel_off=0.15)
+    u = np.concatenate([np.full(10, 0.08), np.zeros(6), [0.0, 0.31]])
+    n = 60
+    ph = np.arange(n) / (2 * n)
+    q = half_cycle(u, ph)[0]
+    lh, lt, _, _ = kin.corners(q)
+    pitch = np.arctan2(lh[:, 1] - lt[:, 1], lt[:, 0] - lh[:, 0])  # > 0: heel up
+    ss = ph >= motion.FOOT_FLAT
+    s = np.clip((ph - balance.HEEL_OFF_START) / (0.5 - balance.HEEL_OFF_START), 0.0, 1.0)
+    np.testing.assert_allclose(pitch[ss], 0.15 * s[ss] ** 2, atol=1e-12)
+    ho = ph >= balance.HEEL_OFF_START
+    _, _, (wlh, wlt, _, _), _ = balance._full_cycle(kin, model, q, n, ho)
+    foot_len = np.hypot(*(lt[0] - lh[0]))
+    flat = ss & ~ho
+    np.testing.assert_allclose(wlt[:n][ss], np.tile([foot_len, 0.0], (ss.sum(), 1)), atol=1e-12)
+    np.testing.assert_allclose(wlh[:n][flat], 0.0, atol=1e-12)
+    np.testing.assert_allclose(wlh[:n][ho, 1], foot_len * np.sin(pitch[ho]), atol=1e-12)
+    lo, hi = balance._support_bounds(ph < motion.FOOT_FLAT, wlh, wlt, wlt, n, ho, 0.03)
+    np.testing.assert_allclose(lo[ho] + 0.03, wlt[:n][ho, 0])  # the ZMP's target: the toe line
+    np.testing.assert_allclose(hi[ho] - 0.03, wlt[:n][ho, 0])
+
+
 def test_feedback_law(model):
     """With the measured state on the plan the kernel writes the planned lengths; a pelvis pitch error e turns the
     hips of the feet on the floor by -K_p e (through each hip cylinder's moment arm)."""
