@@ -107,7 +107,7 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     with atomic.replacing(out) as tmp:  # same directory, same suffix (ffmpeg picks the container by it)
         writer = imageio.get_writer(
             tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1, pixelformat="yuv420p",
-            ffmpeg_log_level="error",
+            ffmpeg_log_level="error", output_params=["-preset", X264_PRESET],
         )
         # imageio's Writer.__exit__ closes only on success: on an exception ffmpeg would go on (and write the
         # temporary file) until garbage collection, after replacing() removed it; so close it here always
@@ -121,6 +121,11 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
             writer.close()
     return out
 
+
+#: libx264's speed preset: "veryfast" encodes a 1280 x 720 frame in about half the CPU of the default "medium"
+#: (0.047 against 0.09-0.10 s here, the encoder running beside the renderer on the same cores) for a 3 % larger file
+#: at the same quality setting
+X264_PRESET = "veryfast"
 
 #: frames a render worker must draw to pay for its start (~2 s of imports and set-up against ~0.2-0.7 s a frame)
 FRAMES_PER_WORKER = 30
