@@ -411,3 +411,21 @@ def test_radius_bound_is_an_upper_bound_that_closes_on_the_radius():
     jordan = np.eye(4) * 0.9 + np.eye(4, k=1) * 50.0  # defective: ||R^m|| ~ m^3 rho^m
     assert 0.9 <= radius_bound(jordan) <= 0.9 * (1 + 1e-4)
     assert radius_bound(np.zeros((3, 3))) == 0.0
+
+
+def test_block_inverse_of_w_is_the_inverse():
+    """The start-up check inverts W = I - gamma h J_b by its blocks (pump first, then each drive beside the
+    supply-pressure column): it is W's inverse, and a matrix with any other entry gets the dense inverse."""
+    from exo_mj.hydraulics.stability import _inverse_pump_first
+
+    hs, _, _ = _held_at_table3(0.3)
+    h = 250e-6
+    hs.refresh_jacobian(h)
+    mask = hs.active_state_mask()
+    w = np.eye(mask.sum()) - M.ROSW_GAMMA * h * hs.block_jacobian_matrix()[np.ix_(mask, mask)]
+    inv = _inverse_pump_first(w, mask)
+    assert np.abs(inv @ w - np.eye(len(w))).max() < 1e-5  # entries span ~1e-10..1e10 (SI states)
+    assert np.all(inv[:M.NPUMP, M.NPUMP:] == 0.0)  # block lower-triangular, as W
+    w2 = w.copy()
+    w2[0, -1] = 1e-3  # a pump row seeing a drive state: not block-triangular any more
+    np.testing.assert_array_equal(_inverse_pump_first(w2, mask), np.linalg.inv(w2))

@@ -45,19 +45,53 @@ def spectrum(hs):
 
 def rosw_amplification(J, Jb, h, mask=None):
     """Amplification matrix (nstate, nstate) of ROS34PW2 with W = I - gamma h Jb on y' = J y (restricted to the
-    active states in ``mask``). Stage maps: W u_i = gamma h J (y + sum a_ij u_j) + gamma sum c_ij u_j."""
-    if mask is not None:
+    active states in ``mask``, the network's layout; without a mask any square J and Jb). Stage maps:
+    W u_i = gamma h J (y + sum a_ij u_j) + gamma sum c_ij u_j."""
+    network = mask is not None  # the network's layout (pump, then the drives): W inverted by its blocks
+    if network and not mask.all():
         J = J[np.ix_(mask, mask)]
         Jb = Jb[np.ix_(mask, mask)]
     n = J.shape[0]
     g = M.ROSW_GAMMA
-    winv = np.linalg.inv(np.eye(n) - g * h * Jb)
+    w = -(g * h) * Jb
+    w[np.diag_indices(n)] += 1.0
+    winv = _inverse_pump_first(w, mask) if network else np.linalg.inv(w)
     stages = []
     for i in range(M.ROSW_M.size):
         arg = np.eye(n) + sum(M.ROSW_A[i, j] * stages[j] for j in range(i))
         rhs = g * h * (J @ arg) + sum(g * M.ROSW_C[i, j] * stages[j] for j in range(i))
         stages.append(winv @ rhs)
     return np.eye(n) + sum(M.ROSW_M[j] * stages[j] for j in range(len(stages)))
+
+
+def _inverse_pump_first(w, mask):
+    """w^-1 for W = I - gamma h J_b at the active states ``mask``, by its blocks: J_b (rosw.block_jacobian) has the
+    pump block, each drive's block and the drives' supply-pressure column, so W is block lower-triangular with the
+    pump first: W^-1 = [[P^-1, 0], [-D^-1 C P^-1, D^-1]], D block-diagonal (~0.1 ms against ~1.6 ms for the dense
+    inverse of 116 states). Falls back to the dense inverse where w has any other entry."""
+    npump = M.NPUMP
+    if mask.size <= npump or (mask.size - npump) % M.NDRV:
+        return np.linalg.inv(w)
+    sizes = [int(mask[npump + M.NDRV * i:npump + M.NDRV * (i + 1)].sum()) for i in range((mask.size - npump) // M.NDRV)]
+    starts = npump + np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    inside = np.zeros(w.shape, bool)
+    inside[:npump, :npump] = True
+    inside[npump:, :npump] = True
+    for a, b in zip(starts, sizes):
+        inside[a:a + b, a:a + b] = True
+    if np.any(w[~inside]) or len(set(sizes)) > 1:
+        return np.linalg.inv(w)
+    b = sizes[0]
+    p_inv = np.linalg.inv(w[:npump, :npump])
+    d = np.stack([w[a:a + b, a:a + b] for a in starts])
+    d_inv = np.linalg.inv(d)  # (n, b, b)
+    out = np.zeros_like(w)
+    out[:npump, :npump] = p_inv
+    cp = (w[npump:, :npump] @ p_inv).reshape(len(sizes), b, npump)  # C P^-1 per drive
+    for k, a in enumerate(starts):
+        out[a:a + b, a:a + b] = d_inv[k]
+        out[a:a + b, :npump] = -d_inv[k] @ cp[k]
+    return out
 
 
 def rosw_spectral_radius(hs, h, J=None, bound_below=None):
