@@ -211,8 +211,9 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
     knee's departure from the table at heel strike (rad)) and ``table(joint, ph, nu=0)`` (the gait table, rad).
     FF: foot flat = trailing toe-off (fraction of the cycle); d_ph: the phase step of the one-sided slopes at the
     events; knee_fade: fraction of the cycle over which the trailing knee's departure fades out in the swing;
-    heel_off (rad): the stance heel-off in terminal stance (:func:`_heel_off_profile` from ``heel_off_start``; the
-    stance foot pivots on its toe), 0: the stance sole flat to the end of the single support."""
+    heel_off (rad, > 0): the stance heel-off in terminal stance (:func:`_heel_off_profile` from ``heel_off_start``;
+    the stance foot pivots on its toe), its pitch at the heel strike u's last entry (in place of the step, which
+    follows from the landing: ``half_cycle.s0(u)``); 0: the stance sole flat to the end of the single support."""
     kp = np.arange(n_pitch) * 0.5 / n_pitch
     swing_lo, swing_hi = 0.5 + FF, 1.0
     ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
@@ -229,7 +230,7 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
     def double_support(u, phases):
         """q (k, nq) in double support at half-cycle phases in [0, FF] (module docstring), the closure residual,
         the leading foot's pitch at heel strike and the trailing knee's departure from the table there (rad)."""
-        c, s0 = u[-2], u[-1]
+        c, s0 = u[n_pitch + n_swing], s0_of(u)
         pf = motion._periodic(kp, u[:n_pitch], 0.5)
         q = kin.angles(phases, pf(phases))
         q[:, aR] = kin.flat_ankle(q, "right")
@@ -272,7 +273,7 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
         phR = np.where(phR < 1e-12, 1.0, phR)
         q[:, aL] = kin.flat_ankle(q, "left")
         if heel_off:  # terminal stance: the stance ankle plantarflexes, the foot pivots on its toe
-            q[:, aL] -= _heel_off_profile(phases, heel_off, heel_off_start)
+            q[:, aL] -= _heel_off_profile(phases, u[-1], heel_off_start)
         q[:, aR] = sp_ank(phR) + swing(np.clip(phR, swing_lo, 1.0))
         q[:, kR] += knee(np.clip(phR, swing_lo, 1.0))
         res = np.zeros(len(phases))
@@ -282,6 +283,19 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
             res[d] = res_d
         return q, res, beta0, kdev0
 
+    def s0_of(u):
+        """The step s0 (m): u's last entry; with the heel-off, where the single support's end puts the swing heel
+        ahead of the stance toe (the swing ankle and knee are the table's there), so that the landing heel is
+        exactly where the double support starts it (no jump of the reference at the heel strike)."""
+        if not heel_off:
+            return u[-1]
+        ph = np.array([0.5 - 1e-9])
+        q = kin.angles(ph, motion._periodic(kp, u[:n_pitch], 0.5)(ph))
+        q[:, aL] = kin.flat_ankle(q, "left") - _heel_off_profile(ph, u[-1], heel_off_start)
+        _, lt, rh, _ = kin.corners(q)
+        return rh[0, 0] - lt[0, 0]
+
+    half_cycle.s0 = s0_of
     return half_cycle, table
 
 
@@ -294,11 +308,14 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     residuals, the planned ZMP margins (m), the largest planned ankle rate (rad/s) and knee departure (deg).
 
     Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
-    knots (rad), the shape c of the heel rocker and the step s0 (m); ``u0`` a warm start. ankle_offset(leg phase)
-    is (k, 2): the ankle's and the knee's departure from the gait table (rad). ``heel_off`` (rad, 0: off): the stance
-    heel-off in terminal stance from ``heel_off_start`` (fraction of the cycle; :func:`_heel_off_profile`): the
-    stance foot pivots on its toe, the ZMP is held at the toe there, the trailing foot lands the double support
-    with that pitch, the swing foot's clearance and landing are measured from the toe's floor level."""
+    knots (rad), the shape c of the heel rocker and the step s0 (m); ``u0`` a warm start (with max_nfev = 0: the plan
+    at u0, no solve). ankle_offset(leg phase) is (k, 2): the ankle's and the knee's departure from the gait table
+    (rad). ``heel_off`` (rad, 0: off): the stance heel-off in terminal stance from ``heel_off_start`` (fraction of
+    the cycle; :func:`_heel_off_profile`): the stance foot pivots on its toe, the ZMP is held at the toe there, the
+    trailing foot lands the double support with that pitch, the swing foot's clearance and landing are measured
+    from the toe's floor level; u's last entry is then the heel-off's pitch at the heel strike (near ``heel_off``),
+    the step follows from the landing, the landing weighs 10x (the reference's pelvis at the heel strike is set by
+    it), and the departure is exported in two pieces (:func:`_piecewise_offset`)."""
     from scipy.optimize import least_squares
 
     kin = _Kin(model, arm_swing, elbow)
@@ -312,7 +329,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     ankle_lo, ankle_hi = model.jnt_range[model.joint("left_ankle").id] + np.array([0.03, -0.03])
     half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing, heel_off=heel_off, heel_off_start=heel_off_start)
     ho = (half >= heel_off_start) if heel_off else np.zeros(n, bool)  # samples of the heel-off (the toe carries)
-    psi_hs = float(_heel_off_profile(np.array([0.5]), heel_off, heel_off_start)[0])  # its pitch at heel strike
+    # with the heel-off the reference's pelvis at the heel strike is set by the landing: a miss is a jump of it
+    w_land = 3000.0 if heel_off else 300.0
     mass = kin.pl.mass
     clear = clearance * np.sin(np.pi * np.clip((half - FF) / (0.5 - FF), 0, 1)) ** 0.5
 
@@ -327,12 +345,13 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         r = []
         # heel strike: the trailing foot still flat (its heel down) and its knee the table's when the heel lands
         foot_len = np.hypot(*(rt[0] - rh[0]))
-        r.append([300 * (rh[0, 1] - rt[0, 1] - foot_len * np.sin(psi_hs)), 30 * kdev0])
+        psi_hs = u[-1] if heel_off else 0.0  # the trailing foot's pitch: the heel-off's at the heel strike
+        r.append([w_land * (rh[0, 1] - rt[0, 1] - foot_len * np.sin(psi_hs)), w_land / 10 * kdev0])
         # ... and the swing heel of the single support's end is where the double support puts it: on the floor,
         # s0 ahead of the stance toe (no early landing, no jump at the event)
         elh, elt, erh, _ = kin.corners(half_cycle(u, np.array([0.5 - 1e-9]))[0])
         efloor = elt if heel_off else elh  # the stance foot's floor level: its toe in heel-off
-        r.append([300 * (erh[0, 1] - efloor[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - u[-1])])
+        r.append([w_land * (erh[0, 1] - efloor[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - half_cycle.s0(u))])
         # the leading foot lands toe up (at least 5 deg), trailing heel above its toe in double support
         r.append([100 * min(-beta0 - np.radians(5.0), 0.0)])
         r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))
@@ -376,12 +395,18 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         r.append(10.0 * (u[:n_pitch] - pitch_nominal))
         r.append(3.0 * u[n_pitch:n_pitch + n_swing])
         r.append(3.0 * (q[ds, kR] - table("knee", half[ds] + 0.5)))
+        if heel_off:  # the heel-off's pitch near the one asked for
+            r.append([10.0 * (u[-1] - heel_off)])
         return np.concatenate([np.atleast_1d(np.asarray(x, float)) for x in r])
 
     if u0 is None:
-        u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0, 0.31]])
-    sol = least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.05), ftol=1e-10, xtol=1e-10,
-                        max_nfev=max_nfev)
+        u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0, heel_off or 0.31]])
+    if max_nfev == 0:  # no solve: the plan at u0 (to export a solved u again)
+        r0 = residual(u0)
+        sol = type("Fixed", (), dict(x=np.asarray(u0, float), cost=float(0.5 * r0 @ r0), nfev=0, message="u0"))
+    else:
+        sol = least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.05), ftol=1e-10, xtol=1e-10,
+                            max_nfev=max_nfev)
     u = sol.x
     q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
     # the exported splines through a 4x finer sampling of the same half cycle (the closure between the samples)
@@ -393,6 +418,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kR]])
     dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)  # (8n, 2) rad
     offset = CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic")
+    if heel_off:  # the heel-off's stance ankle ends on the heel-strike jump to the trailing ankle: export it
+        offset = _piecewise_offset(half_cycle, u, table, kin, leg_phase, dev, 4 * n)
     com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
     zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
     lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
@@ -403,11 +430,30 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     info = dict(cost=float(sol.cost), nfev=int(sol.nfev), message=sol.message, step=float(step),
                 ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss & ~ho, 1] - lt[ss & ~ho, 1]).max() * 1e3),
                 zmp_min_margin_m=float(margin.min()), zmp_margin_ds_m=float(margin[ds].min()),
-                zmp_margin_ss_m=float(margin[ss].min()), s0=float(u[-1]), rocker_c=float(u[-2]),
+                zmp_margin_ss_m=float(margin[ss].min()), s0=float(half_cycle.s0(u)),
+                rocker_c=float(u[n_pitch + n_swing]),
                 heel_strike_foot_pitch_deg=float(np.degrees(beta0)), max_ankle_rate=float(np.abs(rate).max()),
                 max_knee_departure_deg=float(np.degrees(np.abs(dev[:, 1]).max())),
-                heel_off=float(heel_off), heel_off_start=float(heel_off_start), u=[float(x) for x in u])
+                heel_off=float(u[-1] if heel_off else 0.0),
+                heel_off_asked=float(heel_off), heel_off_start=float(heel_off_start), u=[float(x) for x in u])
     return motion.WalkSolution(pf, offset, info)
+
+
+def _piecewise_offset(half_cycle, u, table, kin, leg_phase, dev, m):
+    """The exported departure from the gait table (ankle, knee; rad) as two cubic splines, leg phases [0, 0.5) and
+    [0.5, 1), each through its own samples and its one-sided end value (not-a-knot): the stance ankle's heel-off
+    rate and the trailing ankle of the closure differ at the heel strike (the rocker's and the swing ankle's too),
+    and a periodic spline across that kink rings over its last fine interval (the reference pelvis then dips
+    within a few ms of each heel strike). Evaluates like a periodic spline (period 1)."""
+    end = half_cycle(u, np.array([0.5 - 1e-9]))[0][0]  # the single support's end, one-sided
+    a = {s: end[kin.adr[s, "ankle"]] for s in ("left", "right")}
+    k = {s: end[kin.adr[s, "knee"]] for s in ("left", "right")}
+    end_l = [a["left"] - table("ankle", 0.5), k["left"] - table("knee", 0.5)]  # the stance leg at 50 %-
+    end_r = [a["right"] - table("ankle", 1.0), k["right"] - table("knee", 1.0)]  # the swing leg at 100 %-
+    pieces = [CubicSpline(np.append(leg_phase[:m], 0.5), np.vstack([dev[:m], end_l])),
+              CubicSpline(np.append(leg_phase[m:], 1.0), np.vstack([dev[m:], end_r]))]
+    return CubicSpline.construct_fast(np.concatenate([p.c for p in pieces], axis=1),
+                                      np.concatenate([pieces[0].x, pieces[1].x[1:]]), "periodic", 0)
 
 
 #: solved plans shipped with the repository (the default walk's), named like solve-cache entries: a file is used

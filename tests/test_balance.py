@@ -92,7 +92,7 @@ def test_stance_heel_off_pivots_on_the_toe(model):
     foot had it, on the floor, while the heel rises by the foot length times sin(pitch) (to round-off)."""
     kin = balance._Kin(model, 0.3, 0.35)
     half_cycle, _ = balance._half_cycle_model(kin, motion.FOOT_FLAT, 10, 6, heel_off=0.15)
-    u = np.concatenate([np.full(10, 0.08), np.zeros(6), [0.0, 0.31]])
+    u = np.concatenate([np.full(10, 0.08), np.zeros(6), [0.0, 0.15]])  # the last: the heel-off's pitch (rad)
     n = 60
     ph = np.arange(n) / (2 * n)
     q = half_cycle(u, ph)[0]
@@ -144,8 +144,11 @@ def test_feedback_law(model):
 
 @pytest.fixture(scope="module")
 def plan_corners(model):
-    """The default walk's plan (the shipped solve) on a fine grid of the first half cycle: phases, qpos, corners."""
-    sol = balance.planned_walk(model, 1.8)
+    """The default walk's plan (the shipped solve, the scenario's heel-off) on a fine grid of the first half cycle:
+    phases, qpos, corners."""
+    from exo_mj import scenario as scn
+
+    sol = balance.planned_walk(model, 1.8, heel_off=scn.load("scenarios/walk.toml").motion.heel_off)
     kin = balance._Kin(model, 0.3, 0.35)
     ph = np.arange(2400) / 4800  # [0, 0.5): left heel strike to right heel strike
     q = motion.walk_angles(model, ph, sol.pitch, sol.ankle_offset, 0.3, 0.35)
@@ -156,15 +159,21 @@ def test_planned_walk_keeps_its_contacts(model, plan_corners):
     """In double support the leading heel and the trailing toe stay a step apart on one level (0.5 / 1 mm: the
     closure is exact at the solver's samples, the shipped spline interpolates between them) and the leading toe never
     dips below its heel (the heel rocker; the former plan let it 16 mm through the floor); in single support the
-    stance sole is flat and the swing foot above it; the ankles inside their joint range."""
+    stance sole is flat (to the heel-off, where its pitch is the heel-off's, 0.5 mrad) and the swing foot above its
+    lowest corner; the ankles inside their joint range."""
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
     ff = motion.FOOT_FLAT
     ds, ss = ph < ff - 1e-3, (ph > ff + 1e-3) & (ph < 0.49)
+    psi = balance._heel_off_profile(ph, sol.info.get("heel_off", 0.0), balance.HEEL_OFF_START)
+    pitch = np.arctan2(lh[:, 1] - lt[:, 1], lt[:, 0] - lh[:, 0])  # the stance foot's, > 0 heel up
+    np.testing.assert_allclose(pitch[ss], psi[ss], atol=5e-4)
+    floor = np.minimum(lh[:, 1], lt[:, 1])
     np.testing.assert_allclose(lh[ds, 0] - rt[ds, 0], sol.info["s0"], atol=5e-4)
     np.testing.assert_allclose(lh[ds, 1], rt[ds, 1], atol=1e-3)
     assert (lt[ds, 1] - lh[ds, 1]).min() > -1e-4
-    assert np.abs(lt[ss, 1] - lh[ss, 1]).max() < 1e-4
-    assert (np.minimum(rh[ss, 1], rt[ss, 1]) - lh[ss, 1]).min() > -1e-4
+    flat = ss & (psi == 0.0)
+    assert np.abs(lt[flat, 1] - lh[flat, 1]).max() < 1e-4
+    assert (np.minimum(rh[ss, 1], rt[ss, 1]) - floor[ss]).min() > -1e-4
     lo, hi = model.jnt_range[model.joint("left_ankle").id]
     for side in ("left", "right"):
         a = q[:, kin.adr[side, "ankle"]]
