@@ -302,7 +302,7 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
 def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal=0.08, zmp_margin=0.03,
               clearance=motion.SWING_CLEARANCE, arm_swing=0.3, elbow=0.35, max_nfev=60, max_ankle_rate=3.0,
               foot_flat=motion.FOOT_FLAT, start_phase=0.3, start_margin=0.08, u0=None, heel_off=0.0,
-              heel_off_start=HEEL_OFF_START):
+              heel_off_start=HEEL_OFF_START, export="periodic"):
     """Solve the dynamically consistent walk (module docstring). Returns a :class:`exo_mj.motion.WalkSolution`
     (pitch(phase) period 0.5, ankle_offset(leg phase) period 1) whose ``info`` holds the step, the closure
     residuals, the planned ZMP margins (m), the largest planned ankle rate (rad/s) and knee departure (deg).
@@ -315,7 +315,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     trailing foot lands the double support with that pitch, the swing foot's clearance and landing are measured
     from the toe's floor level; u's last entry is then the heel-off's pitch at the heel strike (near ``heel_off``),
     the step follows from the landing, the landing weighs 10x (the reference's pelvis at the heel strike is set by
-    it), and the departure is exported in two pieces (:func:`_piecewise_offset`)."""
+    it), and the departure is exported in two pieces (:func:`_piecewise_offset`). ``export``: "periodic" (one
+    periodic spline through the fine samples) or "piecewise" (:func:`_piecewise_offset`, always with the heel-off)."""
     from scipy.optimize import least_squares
 
     kin = _Kin(model, arm_swing, elbow)
@@ -418,8 +419,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kR]])
     dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)  # (8n, 2) rad
     offset = CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic")
-    if heel_off:  # the heel-off's stance ankle ends on the heel-strike jump to the trailing ankle: export it
-        offset = _piecewise_offset(half_cycle, u, table, kin, leg_phase, dev, 4 * n)
+    if heel_off or export == "piecewise":  # the ankles' kink at the heel strikes: two pieces, no ringing
+        offset = _piecewise_offset(dev, leg_phase, 4 * n)
     com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
     zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
     lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
@@ -435,23 +436,21 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
                 heel_strike_foot_pitch_deg=float(np.degrees(beta0)), max_ankle_rate=float(np.abs(rate).max()),
                 max_knee_departure_deg=float(np.degrees(np.abs(dev[:, 1]).max())),
                 heel_off=float(u[-1] if heel_off else 0.0),
-                heel_off_asked=float(heel_off), heel_off_start=float(heel_off_start), u=[float(x) for x in u])
+                heel_off_asked=float(heel_off), heel_off_start=float(heel_off_start),
+                export="piecewise" if heel_off or export == "piecewise" else "periodic", u=[float(x) for x in u])
     return motion.WalkSolution(pf, offset, info)
 
 
-def _piecewise_offset(half_cycle, u, table, kin, leg_phase, dev, m):
-    """The exported departure from the gait table (ankle, knee; rad) as two cubic splines, leg phases [0, 0.5) and
-    [0.5, 1), each through its own samples and its one-sided end value (not-a-knot): the stance ankle's heel-off
-    rate and the trailing ankle of the closure differ at the heel strike (the rocker's and the swing ankle's too),
-    and a periodic spline across that kink rings over its last fine interval (the reference pelvis then dips
-    within a few ms of each heel strike). Evaluates like a periodic spline (period 1)."""
-    end = half_cycle(u, np.array([0.5 - 1e-9]))[0][0]  # the single support's end, one-sided
-    a = {s: end[kin.adr[s, "ankle"]] for s in ("left", "right")}
-    k = {s: end[kin.adr[s, "knee"]] for s in ("left", "right")}
-    end_l = [a["left"] - table("ankle", 0.5), k["left"] - table("knee", 0.5)]  # the stance leg at 50 %-
-    end_r = [a["right"] - table("ankle", 1.0), k["right"] - table("knee", 1.0)]  # the swing leg at 100 %-
-    pieces = [CubicSpline(np.append(leg_phase[:m], 0.5), np.vstack([dev[:m], end_l])),
-              CubicSpline(np.append(leg_phase[m:], 1.0), np.vstack([dev[m:], end_r]))]
+def _piecewise_offset(dev, leg_phase, m):
+    """The exported departure from the gait table (ankle, knee; rad) as two cubic splines, leg phases [0, 0.5] and
+    [0.5, 1] (not-a-knot), each through its own samples and ending on the other's first one: continuous in value,
+    free in slope at the heel strikes. The stance ankle's heel-off rate and the trailing ankle of the closure differ
+    there (so do the swing ankle's and the rocker's), and a periodic spline across that kink rang over its last fine
+    interval (the reference pelvis x rate dipped to -0.5 m/s within 4 ms of each heel strike); ending each piece on
+    its own one-sided value instead left the landing's residual (0.4-0.5 mm) as a jump of the reference pelvis within
+    one body step. Evaluates like a periodic spline (period 1)."""
+    pieces = [CubicSpline(np.append(leg_phase[:m], 0.5), np.vstack([dev[:m], dev[m:m + 1]])),
+              CubicSpline(np.append(leg_phase[m:], 1.0), np.vstack([dev[m:], dev[:1]]))]
     return CubicSpline.construct_fast(np.concatenate([p.c for p in pieces], axis=1),
                                       np.concatenate([pieces[0].x, pieces[1].x[1:]]), "periodic", 0)
 
@@ -461,40 +460,42 @@ def _piecewise_offset(half_cycle, u, table, kin, leg_phase, dev, m):
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "solves"
 
 
-def _inputs(model, stride_time, arm_swing, elbow, heel_off=0.0):
+def _inputs(model, stride_time, arm_swing, elbow, heel_off=0.0, export="periodic"):
     from exo_mj import solve_cache
 
     inputs = {"model": solve_cache.model_digest(model), "stride_time": stride_time, "arm_swing": arm_swing,
               "elbow": elbow, "code": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}
     if heel_off:  # (absent when off: the key of a plan without heel-off has the former fields only)
         inputs["heel_off"] = heel_off
+    if export != "periodic":
+        inputs["export"] = export
     return inputs
 
 
-def shipped_path(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
+def shipped_path(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, export="periodic"):
     """Where the shipped plan of these inputs lives (it may not exist)."""
     from exo_mj import solve_cache
 
-    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off))
+    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off, export))
     return SHIPPED / f"walk_zmp-{key[:40]}.npz"
 
 
-def planned_walk(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
+def planned_walk(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, export="periodic"):
     """:func:`plan_walk` from the shipped plan of the same key, else through the on-disk solve cache
     (exo_mj.solve_cache; the key includes this file's code). The solve takes about a minute."""
     from exo_mj import solve_cache
 
-    shipped = shipped_path(model, stride_time, arm_swing, elbow, heel_off)
+    shipped = shipped_path(model, stride_time, arm_swing, elbow, heel_off, export)
     if shipped.is_file():
         with np.load(shipped, allow_pickle=False) as z:
             return solve_cache._decode_walk({k: z[k] for k in z.files})
-    return solve_cache.cached("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off),
+    return solve_cache.cached("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off, export),
                               lambda: plan_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow,
-                                                heel_off=heel_off),
+                                                heel_off=heel_off, export=export),
                               solve_cache._encode_walk, solve_cache._decode_walk)
 
 
-def ship(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
+def ship(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, export="periodic"):
     """Solve (or take from the cache) and write the shipped plan; returns its path
     (``python -c "from exo_mj import balance, body; balance.ship(body.load_model(payload_kg=0.0, fuse_static=True),
     1.8)"`` for the default walk)."""
@@ -502,8 +503,8 @@ def ship(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0):
 
     from exo_mj import atomic, solve_cache
 
-    sol = planned_walk(model, stride_time, arm_swing, elbow, heel_off)
-    path = shipped_path(model, stride_time, arm_swing, elbow, heel_off)
+    sol = planned_walk(model, stride_time, arm_swing, elbow, heel_off, export)
+    path = shipped_path(model, stride_time, arm_swing, elbow, heel_off, export)
     atomic.make_dir(path.parent, "shipped plans")
     buf = io.BytesIO()
     np.savez(buf, **solve_cache._encode_walk(sol))

@@ -471,6 +471,6 @@ def walk_gait(model, motion, dt, duration):
         from exo_mj import balance
 
         solution = balance.planned_walk(model, motion.stride_time, arm_swing=motion.arm_swing,
-                                        heel_off=motion.heel_off)
+                                        heel_off=motion.heel_off, export=motion.walk_export)
     return walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing, solution=solution,
                 start_ramp=motion.start_ramp, start_phase=motion.start_phase)

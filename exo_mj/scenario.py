@@ -106,9 +106,13 @@ class Motion(_Section):
                          "support; exo_mj.balance)", choices=("kinematic", "zmp"))
     start_phase: float = key(0.0, "-", 0.0, 1.0, "walk: gait phase of the left leg at the start (0: left heel "
                              "strike; 0.3: left mid-stance, the right foot in the air)", lo_open=False)
-    heel_off: float = key(0.0, "rad", 0.0, 0.4, "walk (zmp plan): the stance heel's pitch at the opposite heel "
-                          "strike, rising from 40 % of the cycle (terminal-stance heel-off; exo_mj.balance); 0: "
-                          "the stance foot flat to the end of the single support", lo_open=False)
+    heel_off: float = key(0.0, "rad", 0.0, 0.4, "walk (zmp plan): the stance heel's pitch asked at the opposite "
+                          "heel strike, rising from 40 % of the cycle (terminal-stance heel-off, an unknown of the "
+                          "plan kept near this; exo_mj.balance, docs/balance.md); 0: the stance foot flat to the end "
+                          "of the single support", lo_open=False)
+    walk_export: str = key("periodic", doc="walk (zmp plan): the plan's ankle and knee departure as one periodic "
+                           "spline or as two pieces split at the heel strikes (piecewise; always with heel_off)",
+                           choices=("periodic", "piecewise"))
     leg_load_amplitude: tuple = key([1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
                                     "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False)
     arm_load_amplitude: tuple = key([1000.0, 1000.0], "N", 0.0, 1e5,
