@@ -113,6 +113,33 @@ def test_stance_heel_off_pivots_on_the_toe(model):
     np.testing.assert_allclose(hi[ho] - 0.03, wlt[:n][ho, 0])
 
 
+def test_heel_off_reference_pivots_on_the_toe_and_lands_without_a_jump(model):
+    """The walk reference of the shipped heel-off plan (heel_off 0.15; motion.walk): in the stance heel-off the
+    stance toe stays put on the floor (MuJoCo's own kinematics of the reference, 1e-6 m) while its heel rises; no
+    sole corner goes below the floor; the reference pelvis moves at most 0.4 mm per 2 ms sample (0.2 m/s above the
+    gait's speed) across the heel strikes: the landing is exact in x and continuous in the export."""
+    sol = balance.planned_walk(model, 1.8, heel_off=0.15)  # models/solves/ (a fresh solve takes ~11 min)
+    assert sol.info["heel_off"] > 0.05 and sol.info["export"] == "piecewise"
+    dt = 0.002
+    ref = motion.walk(model, dt, 1.8, stride_time=1.8, solution=sol)
+    data = mujoco.MjData(model)
+    c = np.empty((len(ref.t), 2, 4, 3))
+    for k, q in enumerate(ref.qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for f in range(2):
+            c[k, f] = motion._sole_corners(model, data, f)
+    phase = (ref.t / 1.8 + 1e-9) % 1.0
+    lifted = (phase > balance.HEEL_OFF_START + 0.01) & (phase < 0.495)
+    toe, heel = c[lifted, 0, 2:, :], c[lifted, 0, :2, 2]  # left foot: corners (+x) toe, (-x) heel
+    assert np.ptp(toe[:, :, 0], axis=0).max() < 1e-6 and np.abs(toe[:, :, 2]).max() < 1e-6
+    assert heel.min() > 1e-4 and np.all(np.diff(heel[:, 0]) > 0)  # up, and rising to the heel strike
+    assert c[..., 2].min() > -1e-6
+    ax, az, _ = motion._root_adr(model)
+    speed = np.diff(ref.qpos[:, ax]) / dt
+    assert np.abs(speed - np.median(speed)).max() < 0.4 and np.abs(np.diff(ref.qpos[:, az])).max() < 4e-4
+
+
 def test_feedback_law(model):
     """With the measured state on the plan the kernel writes the planned lengths; a pelvis pitch error e turns the
     hips of the feet on the floor by -K_p e (through each hip cylinder's moment arm)."""
