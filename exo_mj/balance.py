@@ -45,8 +45,8 @@ from scipy.interpolate import CubicSpline
 from exo_mj import motion
 
 GRAVITY = 9.81
-#: the stance heel-off's start (fraction of the cycle): people's heel rises from about 40 % of the cycle, 10-15 deg up
-#: at the opposite heel strike (Perry's terminal stance, docs/sources.md#gait-events)
+#: the stance heel-off's start (fraction of the cycle; D: a choice, docs/sources.md#gait-events places the heel-off
+#: between foot flat and toe-off but gives no instant; the heel-off itself is an option, [motion] heel_off)
 HEEL_OFF_START = 0.40
 
 
