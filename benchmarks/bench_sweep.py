@@ -78,7 +78,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--keep", action="store_true", help="keep the study directories (else removed at the end)")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--points", type=int, default=48, help="points of the throughput sweep (paper_standup)")
+    # 144: a design study's size (hundreds of points); with today's ~0.4 s runs a worker's fixed start (~3 s of
+    # imports and kernel loading) is a quarter of a 48-point sweep's wall time (2 workers 1.53x one at 48 points,
+    # 1.93x at 144, both quiet; docs/design-study.md)
+    ap.add_argument("--points", type=int, default=144, help="points of the throughput sweep (paper_standup)")
     ap.add_argument("--duration", type=float, default=3.0, help="simulated time per point, s")
     ap.add_argument("--walk-duration", type=float, default=7.5, help="simulated time per walk point, s (the walk's own)")
     ap.add_argument("--repeats", type=int, default=1, help="alternating repeats of the throughput sweeps (best)")
