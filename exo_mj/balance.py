@@ -317,8 +317,6 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     the step follows from the landing, the landing weighs 10x (the reference's pelvis at the heel strike is set by
     it), and the departure is exported in two pieces (:func:`_piecewise_offset`). ``export``: "periodic" (one
     periodic spline through the fine samples) or "piecewise" (:func:`_piecewise_offset`, always with the heel-off)."""
-    from scipy.optimize import least_squares
-
     kin = _Kin(model, arm_swing, elbow)
     FF = foot_flat  # foot flat of the leading foot = toe-off of the trailing one (fraction of the cycle)
     half = np.arange(n) / (2 * n)  # [0, 0.5)
@@ -402,31 +400,12 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
 
     if u0 is None:
         u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0, heel_off or 0.31]])
-    if max_nfev == 0:  # no solve: the plan at u0 (to export a solved u again)
-        r0 = residual(u0)
-        sol = type("Fixed", (), dict(x=np.asarray(u0, float), cost=float(0.5 * r0 @ r0), nfev=0, message="u0"))
-    else:
-        sol = least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.05), ftol=1e-10, xtol=1e-10,
-                            max_nfev=max_nfev)
+    sol = _least_squares(residual, np.asarray(u0, float), max_nfev)
     u = sol.x
     q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
-    # the exported splines through a 4x finer sampling of the same half cycle (the closure between the samples)
-    fine = np.arange(4 * n) / (8 * n)
-    qf, res_f, _, _ = half_cycle(u, fine)
     pf = motion._periodic(kp, u[:n_pitch], 0.5)
-    leg_phase = np.arange(8 * n) / (8 * n)
-    ank_f = np.concatenate([qf[:, aL], qf[:, aR]])
-    knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kR]])
-    dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)  # (8n, 2) rad
-    offset = CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic")
-    if heel_off or export == "piecewise":  # the ankles' kink at the heel strikes: two pieces, no ringing
-        offset = _piecewise_offset(dev, leg_phase, 4 * n)
-    com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
-    zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
-    lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
-    if heel_off:  # the toe line carries alone: the margin there is the ZMP's distance to it (negative off it)
-        lo = np.where(ho, wlt[:n, 0], lo)
-    margin = np.minimum(zmp - lo, hi - zmp)
+    offset, dev, res_f = _exported_offset(kin, half_cycle, table, u, n, heel_off or export == "piecewise")
+    margin, step = _planned_zmp_margin(kin, model, q, n, ds, ho, dtp)
     rate = np.diff(np.append(ankle, ankle[0])) / dtp
     info = dict(cost=float(sol.cost), nfev=int(sol.nfev), message=sol.message, step=float(step),
                 ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss & ~ho, 1] - lt[ss & ~ho, 1]).max() * 1e3),
@@ -439,6 +418,45 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
                 heel_off_asked=float(heel_off), heel_off_start=float(heel_off_start),
                 export="piecewise" if heel_off or export == "piecewise" else "periodic", u=[float(x) for x in u])
     return motion.WalkSolution(pf, offset, info)
+
+
+def _planned_zmp_margin(kin, model, q, n, ds, ho, dtp):
+    """(margin (n,) m, step m): the planned ZMP's distance to the support's nearer edge over the half cycle (the
+    double-support polygon in ``ds``, the stance sole else; in the heel-off samples ``ho`` the toe line carries
+    alone, and the margin there is the ZMP's distance to it, negative off it)."""
+    mass = kin.pl.mass
+    com, ang, (wlh, wlt, wrh, wrt), step = _full_cycle(kin, model, q, n, ho)
+    zmp = multibody_zmp(mass, kin.Iyy, com, ang, dtp, 2 * step)[:n]
+    lo, hi = _support_bounds(ds, wlh, wlt, wrt, n)
+    lo = np.where(ho, wlt[:n, 0], lo)
+    return np.minimum(zmp - lo, hi - zmp), step
+
+
+def _least_squares(residual, u0, max_nfev):
+    """scipy's least_squares on the plan's residual from u0; with max_nfev = 0 no solve: the plan at u0 (to export
+    a solved u again), with its cost."""
+    from scipy.optimize import least_squares
+
+    if max_nfev == 0:
+        r0 = residual(u0)
+        return type("Fixed", (), dict(x=u0, cost=float(0.5 * r0 @ r0), nfev=0, message="u0"))
+    return least_squares(residual, u0, method="trf", x_scale=np.full(u0.size, 0.05), ftol=1e-10, xtol=1e-10,
+                         max_nfev=max_nfev)
+
+
+def _exported_offset(kin, half_cycle, table, u, n, piecewise):
+    """The exported departure from the gait table over the leg's cycle: (spline of leg phase -> (ankle, knee) rad,
+    the samples dev (8n, 2) rad, the closure residuals of the fine half cycle). Sampled 4x finer than the solve's
+    n per half cycle (the closure between the samples); one periodic spline, or two pieces (:func:`_piecewise_offset`:
+    the ankles' kink at the heel strikes, no ringing)."""
+    qf, res_f, _, _ = half_cycle(u, np.arange(4 * n) / (8 * n))
+    leg_phase = np.arange(8 * n) / (8 * n)
+    ank_f = np.concatenate([qf[:, kin.adr["left", "ankle"]], qf[:, kin.adr["right", "ankle"]]])
+    knee_f = np.concatenate([qf[:, kin.adr["left", "knee"]], qf[:, kin.adr["right", "knee"]]])
+    dev = np.stack([ank_f - table("ankle", leg_phase), knee_f - table("knee", leg_phase)], axis=1)
+    if piecewise:
+        return _piecewise_offset(dev, leg_phase, 4 * n), dev, res_f
+    return CubicSpline(np.append(leg_phase, 1.0), np.vstack([dev, dev[:1]]), bc_type="periodic"), dev, res_f
 
 
 def _piecewise_offset(dev, leg_phase, m):

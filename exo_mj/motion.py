@@ -68,6 +68,19 @@ def _sole_corners(model, data, foot):
     return data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
 
 
+def sole_corners_along(model, qpos):
+    """World coordinates (k, 2, 4, 3) of both soles' bottom corners (left, right) at each of the k postures qpos
+    (k, nq) (m; the corners of :func:`_sole_corners`)."""
+    data = mujoco.MjData(model)
+    out = np.empty((len(qpos), 2, 4, 3))
+    for k, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for f in range(2):
+            out[k, f] = _sole_corners(model, data, f)
+    return out
+
+
 def _foot_pose(model, data, foot):
     """World (x, z, pitch) of a foot body (planar model)."""
     b = model.body(foot).id

@@ -122,13 +122,7 @@ def test_heel_off_reference_pivots_on_the_toe_and_lands_without_a_jump(model):
     assert sol.info["heel_off"] > 0.05 and sol.info["export"] == "piecewise"
     dt = 0.002
     ref = motion.walk(model, dt, 1.8, stride_time=1.8, solution=sol)
-    data = mujoco.MjData(model)
-    c = np.empty((len(ref.t), 2, 4, 3))
-    for k, q in enumerate(ref.qpos):
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
-        for f in range(2):
-            c[k, f] = motion._sole_corners(model, data, f)
+    c = motion.sole_corners_along(model, ref.qpos)
     phase = (ref.t / 1.8 + 1e-9) % 1.0
     lifted = (phase > balance.HEEL_OFF_START + 0.01) & (phase < 0.495)
     toe, heel = c[lifted, 0, 2:, :], c[lifted, 0, :2, 2]  # left foot: corners (+x) toe, (-x) heel

@@ -3,7 +3,6 @@ slide nor penetrate, a swing foot clear of the floor, hip/knee angles of docs/so
 
 import math
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -17,14 +16,7 @@ DT = 0.002
 def setup():
     model = body.load_model(payload_kg=0.0)
     ref = motion.walk(model, DT, 2 * STRIDE, stride_time=STRIDE)
-    data = mujoco.MjData(model)
-    corners = np.empty((len(ref.t), 2, 4, 3))
-    for k, q in enumerate(ref.qpos):
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
-        for f in range(2):
-            corners[k, f] = motion._sole_corners(model, data, f)
-    return model, ref, corners
+    return model, ref, motion.sole_corners_along(model, ref.qpos)
 
 
 def test_pelvis_path_is_continuous_and_moves_forward(setup):
