@@ -217,7 +217,7 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
     kp = np.arange(n_pitch) * 0.5 / n_pitch
     swing_lo, swing_hi = 0.5 + FF, 1.0
     ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
-    aL, aR, P, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.pitch, kin.adr["right", "knee"]
+    aL, aR, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.adr["right", "knee"]
 
     def table(joint, ph, nu=0):
         """The gait table's angle of ``joint`` (rad) at leg phases ph (its slope per unit phase with nu = 1)."""
@@ -491,10 +491,13 @@ def _inputs(model, stride_time, arm_swing, elbow, heel_off=0.0, export="periodic
 
 
 def shipped_path(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, export="periodic"):
-    """Where the shipped plan of these inputs lives (it may not exist)."""
+    """Where the shipped plan of these inputs lives (it may not exist). Its key leaves out the numpy and scipy
+    versions (a shipped plan is the walk's data, as the gait table is: another release's round-off does not make it
+    stale); an edit of the planner's code does (:mod:`exo_mj.shipped_plans` re-keys the shipped plans)."""
     from exo_mj import solve_cache
 
-    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off, export))
+    key = solve_cache.solve_key("walk_zmp", _inputs(model, stride_time, arm_swing, elbow, heel_off, export),
+                                library_versions=False)
     return SHIPPED / f"walk_zmp-{key[:40]}.npz"
 
 
@@ -511,20 +514,3 @@ def planned_walk(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, ex
                               lambda: plan_walk(model, stride_time, arm_swing=arm_swing, elbow=elbow,
                                                 heel_off=heel_off, export=export),
                               solve_cache._encode_walk, solve_cache._decode_walk)
-
-
-def ship(model, stride_time, arm_swing=0.3, elbow=0.35, heel_off=0.0, export="periodic"):
-    """Solve (or take from the cache) and write the shipped plan; returns its path
-    (``python -c "from exo_mj import balance, body; balance.ship(body.load_model(payload_kg=0.0, fuse_static=True),
-    1.8)"`` for the default walk)."""
-    import io
-
-    from exo_mj import atomic, solve_cache
-
-    sol = planned_walk(model, stride_time, arm_swing, elbow, heel_off, export)
-    path = shipped_path(model, stride_time, arm_swing, elbow, heel_off, export)
-    atomic.make_dir(path.parent, "shipped plans")
-    buf = io.BytesIO()
-    np.savez(buf, **solve_cache._encode_walk(sol))
-    atomic.write_bytes_to(path, lambda f: f.write(buf.getvalue()))
-    return path

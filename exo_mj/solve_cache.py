@@ -94,21 +94,24 @@ def model_digest(model):
     return h.hexdigest()
 
 
-def _code_digest():
+def _code_digest(library_versions=True):
     import scipy
 
-    h = hashlib.sha256(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
+    versions = f"numpy {np.__version__} scipy {scipy.__version__}" if library_versions else "data"
+    h = hashlib.sha256(versions.encode())
     for f in SOLVER_FILES:
         h.update(f.encode())
         h.update((_PACKAGE / f).read_bytes())
     return h.hexdigest()
 
 
-def solve_key(kind, inputs):
+def solve_key(kind, inputs, library_versions=True):
     """The cache key (64 hex) of solve ``kind`` with ``inputs`` (name -> numpy array or value with an exact
-    ``repr``; a compiled MuJoCo model goes in as :func:`model_digest`), plus the solver code."""
+    ``repr``; a compiled MuJoCo model goes in as :func:`model_digest`), plus the solver code and, unless
+    ``library_versions`` is False (a shipped plan: data that stays valid when numpy or scipy round differently),
+    the numpy and scipy versions."""
     h = hashlib.sha256(kind.encode())
-    h.update(_code_digest().encode())
+    h.update(_code_digest(library_versions).encode())
     for name in sorted(inputs):
         v = inputs[name]
         h.update(name.encode() + b"\0")
