@@ -480,6 +480,11 @@ def standup_gait(model, motion, dt, duration):
 def walk_gait(model, motion, dt, duration):
     """Level walking from the gait table, loads from the body and the foot contacts."""
     solution = None
+    if motion.walk_plan == "preview":  # centre of mass by ZMP preview control, legs by inverse kinematics
+        from exo_mj import walk_preview
+
+        return walk_preview.walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing,
+                                 start_ramp=motion.start_ramp, start_phase=motion.start_phase)
     if motion.walk_plan == "zmp":  # the dynamically consistent plan (exo_mj.balance)
         from exo_mj import balance
 

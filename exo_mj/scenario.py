@@ -103,7 +103,8 @@ class Motion(_Section):
                             lo_open=False)
     walk_plan: str = key("kinematic", doc="walk: pelvis pitch and ankles from the kinematic fit (motion.solve_walk) "
                          "or the dynamically consistent plan (zmp: exact contact closure, multibody ZMP inside the "
-                         "support; exo_mj.balance)", choices=("kinematic", "zmp"))
+                         "support; exo_mj.balance) or the preview plan (preview: centre of mass by ZMP preview control on the cart-table, "
+                         "legs by inverse kinematics; exo_mj.walk_preview)", choices=("kinematic", "zmp", "preview"))
     start_phase: float = key(0.0, "-", 0.0, 1.0, "walk: gait phase of the left leg at the start (0: left heel "
                              "strike; 0.3: left mid-stance, the right foot in the air)", lo_open=False)
     heel_off: float = key(0.0, "rad", 0.0, 0.4, "walk (zmp plan): the stance heel's pitch asked at the opposite "
@@ -223,9 +224,10 @@ class Video(_Section):
     width: int = key(1280, "px", 16, 3840)
     height: int = key(720, "px", 16, 2160)
     shadows: bool = key(False, doc="shadows and floor reflection (about 4x slower with software OpenGL)")
-    samples: int = key(4, "-", 0, 16, "multisample anti-aliasing, samples per pixel (MuJoCo's default 4; 0: frames "
-                       "1.5-2.5x faster with software OpenGL, with jagged edges; benchmarks/README.md)",
-                       lo_open=False)
+    antialias: str = key("fxaa", doc="edge anti-aliasing: fxaa (one sample per pixel, edges smoothed afterwards; "
+                         "exo_mj.antialias), msaa (MuJoCo's multisampling, ~2.5x slower a frame with software "
+                         "OpenGL) or none (jagged); benchmarks/README.md", choices=("fxaa", "msaa", "none"))
+    samples: int = key(4, "-", 0, 16, "samples per pixel of antialias = msaa (MuJoCo's default 4)", lo_open=False)
 
 
 #: Section name -> its dataclass, in file order.

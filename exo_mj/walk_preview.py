@@ -1,0 +1,389 @@
+"""The walk planned by preview control of the zero-moment point (ZMP) on the cart-table model (Kajita et al. 2003,
+docs/sources.md#balance-planning), the legs' joint angles then by planar inverse kinematics.
+
+``[motion] walk_plan = "preview"``. Where the ``zmp`` plan (exo_mj.balance) keeps the gait table's hips and knees
+and searches pelvis pitch, swing ankle, rocker and step for a ZMP inside the support (which that centre-of-mass
+path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the pattern generator's:
+
+1. **the feet** (:func:`foot_poses`), each a rigid box sole, in its own gait phase phi (heel strike at 0):
+   heel rocker 0 <= phi < FOOT_FLAT (pitch beta0 (1 - S(s)), S the quintic smoothstep, the heel pinned on
+   the floor), flat to 50 %, toe rocker to TOE_OFF (pitch theta_to S(s), the toe pinned), swing to the next heel
+   strike 2 steps ahead (the toe rocker from ``heel_off``; heel x and z, pitch by the smoothstep between the toe-off and the landing pose, z plus a
+   lift A 16 s^2 (1 - s)^2): every contact starts and ends at rest (and without acceleration), the swing heel lands at rest;
+2. **the reference ZMP** (:func:`reference_zmp`), piecewise linear in the leading foot's phase: from ``zmp_toe``
+   behind the trailing toe at the heel strike to ``zmp_heel`` ahead of the leading heel at foot flat, to
+   ``zmp_toe`` behind the leading toe at the opposite heel strike;
+3. **the centre of mass** x by the preview servo (:func:`preview_gains`, :func:`preview`) on the cart-table
+   p = x - z_c x'' / g, discretised at PLAN_DT with the jerk as input (Kajita et al. 2003, Sec. III; the optimal
+   preview servo of Katayama et al. 1985 that it uses: integral of the ZMP error, state feedback, preview of the
+   reference over PREVIEW_S);
+4. **the pelvis** (:func:`_pelvis_and_legs`): pitch constant (``pitch``), x so that the whole-body centre of mass
+   (every body, the arms swinging as in exo_mj.motion.walk_angles) is the planned one (fixed point), height the
+   the mean and first harmonic of the step of the reach bound (each knee flexed at least ``knee_min``), shifted down
+   to lie under it, and each
+   leg's hip, knee and ankle from the pelvis and foot pose analytically (:func:`leg_ik`);
+5. **Kajita's second stage**: the multibody ZMP of that motion (every body's mass and rotational inertia,
+   :func:`multibody_zmp`) departs from the cart-table's by d; the preview servo is run again on p_ref - d and
+   steps 4-5 repeat ``iterations`` times.
+
+The plan is sampled on the body's time grid into a :class:`exo_mj.motion.Reference` (the pelvis x and height
+interpolated from PLAN_DT by cubic splines, the feet and the inverse kinematics at every body step). It starts at
+rest at ``start_phase`` (left mid-stance: the right foot in the air, the centre of mass over the left sole) and
+speeds up over ``start_ramp`` (exo_mj.motion.gait_time). Seconds of CPU, nothing solved iteratively.
+
+Units: SI (m, rad, s); x forward, z up, pitch about +y (positive: toe / trunk down-forward).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from exo_mj import body, motion
+from exo_mj.balance import GRAVITY, _inertia_yy
+
+FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
+PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
+PREVIEW_S = 1.6  # s, preview horizon (Kajita et al. 2003: 1.6 s); >= one step of the walk
+ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
+Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
+
+
+@dataclasses.dataclass(frozen=True)
+class PreviewPlan:
+    """Choices of the preview plan (D unless said: docs/balance.md#session-6-zmp-preview-planning).
+
+    step: heel to heel (m; None: the gait table's at its heel strike, :func:`table_step`); landing_pitch: the foot
+    pitch at heel strike (rad, < 0 toe up; None: the table's); toe_off_pitch (rad): the foot at toe-off (the zmp
+    plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle); pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
+    least knee flexion of a leg reaching its foot (rad, sets the pelvis height); zmp_heel / zmp_toe (m): the
+    reference ZMP's distance ahead of the heel line at foot flat / from the toe line at the heel strikes;
+    swing_lift (m): the swing foot's added lift at mid-swing; harmonics: of the step in the pelvis height; iterations: Kajita's second-stage passes.
+    """
+
+    step: float | None = None
+    landing_pitch: float | None = None
+    toe_off_pitch: float = 0.73
+    heel_off: float = 0.4
+    pitch: float = 0.04
+    knee_min: float = 0.10
+    zmp_heel: float = 0.05
+    zmp_toe: float = 0.02
+    swing_lift: float = 0.03
+    harmonics: int = 4
+    iterations: int = 3
+
+
+class Geometry:
+    """The planar leg and foot of the model: thigh and shank lengths l1, l2 (m), the heel and toe sole corners in
+    the foot frame (x, z) (m), the hip in the pelvis frame (x, z), the pelvis body's height above the root (m)."""
+
+    def __init__(self, model):
+        def pos(name):
+            return model.body_pos[model.body(name).id][[0, 2]]
+
+        shank, foot = pos("left_shank"), pos("left_foot")
+        if abs(shank[0]) > 1e-12 or abs(foot[0]) > 1e-12:
+            raise ValueError("walk_preview: the leg segments must be vertical at q = 0 (models/README.md)")
+        self.l1, self.l2 = -shank[1], -foot[1]
+        self.hip = pos("left_thigh")
+        g = model.geom(body.FOOT_GEOMS[0]).id
+        gp, size = model.geom_pos[g][[0, 2]], model.geom_size[g]
+        self.heel = gp + [-size[0], -size[2]]
+        self.toe = gp + [size[0], -size[2]]
+        self.foot_len = float(self.toe[0] - self.heel[0])
+        self.pelvis_z0 = float(model.body_pos[model.body("pelvis").id][2])
+
+
+def _smoothstep(s):
+    """The quintic smoothstep S(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1]: zero rate and acceleration at both ends."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10.0 + s * (6.0 * s - 15.0))
+
+
+def foot_poses(c, x0, step, geo, beta0, theta_to, lift, heel_off=0.5, pitch=0.04):
+    """World ankle position (k, 2) and foot pitch (k,) of one foot at its own gait cycles c (k,) (cycle n + phase
+    phi; heel strike of cycle n with the heel at x0 + 2 n step, the floor at z = 0); see the module docstring."""
+    n = np.floor(c)
+    ph = c - n
+    xh = x0 + 2.0 * step * n
+    th = np.zeros_like(ph)
+    sp = motion.gait_splines()
+
+    def table_pitch(phase, nu=0):  # the gait table's foot pitch (rad; its rate per cycle for nu = 1)
+        return (pitch if nu == 0 else 0.0) - sp["hip"](phase, nu) + sp["knee"](phase, nu) - sp["ankle"](phase, nu)
+
+    rock, toe, swing = ph < FOOT_FLAT, (ph >= heel_off) & (ph < TOE_OFF), ph >= TOE_OFF
+    th[rock] = beta0 * (1.0 - _smoothstep(ph[rock] / FOOT_FLAT))
+    th[toe] = theta_to * _smoothstep((ph[toe] - heel_off) / (TOE_OFF - heel_off))
+    # stance: the pinned contact point (heel; toe in the toe rocker) and its corner in the foot frame
+    point = np.stack([xh, np.zeros_like(xh)], axis=1)
+    corner = np.broadcast_to(geo.heel, (len(c), 2)).copy()
+    point[toe, 0] += geo.foot_len
+    corner[toe] = geo.toe
+    # swing: heel from the toe-off pose to the next heel strike by the smoothstep; pitch the gait table's foot
+    # pitch (``table_pitch``) plus a departure that starts at toe-off with the toe rocker's end (theta_to, at rest)
+    # and fades out by the landing, where the table's is beta0
+    s = (ph[swing] - TOE_OFF) / (1.0 - TOE_OFF)
+    S = _smoothstep(s)
+    tab, tab0, rate0 = table_pitch(ph[swing]), table_pitch(TOE_OFF), table_pitch(TOE_OFF, 1)
+    th[swing] = tab + (theta_to - tab0) * (1.0 - S) - rate0 * (1.0 - TOE_OFF) * s * (1.0 - s) ** 3
+    th[swing] += (beta0 - table_pitch(1.0)) * S
+    toe_off = np.stack([xh[swing] + geo.foot_len, np.zeros_like(s)], axis=1)
+    heel_off = toe_off - motion._rot(np.full_like(s, theta_to), geo.toe - geo.heel)
+    landing = np.stack([xh[swing] + 2.0 * step, np.zeros_like(s)], axis=1)
+    point[swing] = heel_off + (landing - heel_off) * S[:, None]
+    point[swing, 1] += lift * 16.0 * s * s * (1.0 - s) ** 2
+    ankle = point - motion._rot(th, corner)
+    return ankle, th
+
+
+def reference_zmp(c_left, x0, step, geo, zmp_heel, zmp_toe, heel_off=0.5):
+    """Reference ZMP x (k,) at the left leg's gait cycles c_left (k,): per half cycle (the leading foot's heel at
+    x0 + h step, h = floor(2 c_left)) piecewise linear in its phase: trailing toe + zmp_toe at 0 (that foot then
+    rolls on its toe), leading heel + zmp_heel at FOOT_FLAT, leading toe - zmp_toe from ``heel_off`` to 0.5 (the foot starting to roll on its toe): a jump of
+    2 zmp_toe at each heel strike, which the centre-of-mass plan smooths."""
+    h = np.floor(2.0 * c_left)
+    psi = (2.0 * c_left - h) / 2.0
+    heel = x0 + h * step
+    toe = heel + geo.foot_len
+    ds = psi < FOOT_FLAT
+    a = np.where(ds, toe - step + zmp_toe, heel + zmp_heel)
+    b = np.where(ds, heel + zmp_heel, toe - zmp_toe)
+    w = np.where(ds, psi / FOOT_FLAT, np.minimum((psi - FOOT_FLAT) / (heel_off - FOOT_FLAT), 1.0))
+    return a + (b - a) * w
+
+
+def support_bounds(feet, geo, tol=ON_FLOOR_M):
+    """(lo, hi) world x (k,) of the support polygon: the hull of the sole corners (heel, toe of each foot) less
+    than ``tol`` (m) above the floor; NaN where none is. feet: [(ankle (k, 2), pitch (k,))] as foot_poses."""
+    xs, on = [], []
+    for ankle, th in feet:
+        for corner in (geo.heel, geo.toe):
+            p = ankle + motion._rot(th, corner)
+            xs.append(p[:, 0])
+            on.append(p[:, 1] < tol)
+    xs, on = np.array(xs), np.array(on)
+    return np.where(on, xs, np.inf).min(axis=0), np.where(on, xs, -np.inf).max(axis=0)
+
+
+def cart_table_com(p_ref, dt, zc, x_start, r_jerk=R_JERK, q_error=Q_ERROR):
+    """Centre-of-mass x (k,) (m, every dt s) of the cart-table whose ZMP follows p_ref (k,) (m).
+
+    The preview control problem of Kajita et al. (2003, Sec. III): min sum Qe (p - p_ref)^2 + R u^2, the ZMP
+    p = x - zc x'' / g, the jerk u = x''' the input, here solved over the whole (known) reference at once from
+    rest at x_start (the tail of p_ref is the preview). x'' and the jerk by central and third differences of x (x
+    before the first sample held at x_start); sparse banded normal equations, O(k)."""
+    k = len(p_ref)
+    c = zc / GRAVITY / dt**2
+    cols = k + 2  # z = (x_-2, x_-1, x_0, ..., x_(k-1)); the first three are x_start
+    rows = np.arange(k - 1)
+    # ZMP rows i = 0..k-2: p_i = x_i - c (x_(i+1) - 2 x_i + x_(i-1)); x_i is column i + 2
+    P = sp.csr_matrix((np.concatenate([np.full(k - 1, -c), np.full(k - 1, 1 + 2 * c), np.full(k - 1, -c)]),
+                       (np.tile(rows, 3), np.concatenate([rows + 1, rows + 2, rows + 3]))), shape=(k - 1, cols))
+    # jerk rows: (x_(i+1) - 3 x_i + 3 x_(i-1) - x_(i-2)) / dt^3
+    J = sp.csr_matrix((np.concatenate([np.full(k - 1, v / dt**3) for v in (-1.0, 3.0, -3.0, 1.0)]),
+                       (np.tile(rows, 4), np.concatenate([rows + j for j in range(4)]))), shape=(k - 1, cols))
+    known = np.full(3, float(x_start))
+    Pu, Ju = P[:, 3:], J[:, 3:]
+    a = p_ref[:k - 1] - P[:, :3] @ known
+    b = -(J[:, :3] @ known)
+    lhs = (q_error * (Pu.T @ Pu) + r_jerk * (Ju.T @ Ju)).tocsc()
+    y = spl.spsolve(lhs, q_error * (Pu.T @ a) + r_jerk * (Ju.T @ b))
+    return np.concatenate([[x_start], y])
+
+
+def cart_table_zmp(x, dt, zc):
+    """The cart-table ZMP x - zc x'' / g (k,) of the centre-of-mass path x (k,) (m, every dt s; x'' by central
+    differences, the path at rest before its first sample, extrapolated linearly after its last)."""
+    ext = np.concatenate([[x[0]], x, [2 * x[-1] - x[-2]]])
+    return x - zc / GRAVITY * (ext[2:] - 2 * ext[1:-1] + ext[:-2]) / dt**2
+
+
+def leg_ik(hip, ankle, foot_pitch, pelvis_pitch, l1, l2):
+    """Hip, knee, ankle angles (3, k) (rad; flexion +, knee flexion +, dorsiflexion +) of a planar leg with the
+    hip at ``hip`` (k, 2) and the ankle at ``ankle`` (k, 2) (world x, z), thigh l1 and shank l2 (m), the foot
+    at world pitch foot_pitch (k,), the pelvis at pelvis_pitch (k,). The knee flexed (>= 0) branch; link pitches
+    a1 = pitch - hip, a2 = a1 + knee, foot = a2 - ankle (the hinge signs of models/exo.xml). Also returns the
+    cosine of the knee before clipping (> 1: out of reach)."""
+    d = ankle - hip
+    r2 = (d * d).sum(axis=1)
+    cos_k = (r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    knee = np.arccos(np.clip(cos_k, -1.0, 1.0))
+    gamma = np.arctan2(-d[:, 0], -d[:, 1])  # the hip-to-ankle direction's angle from straight down
+    a1 = gamma - np.arctan2(l2 * np.sin(knee), l1 + l2 * np.cos(knee))
+    return np.stack([pelvis_pitch - a1, knee, a1 + knee - foot_pitch]), cos_k
+
+
+def pelvis_height(c, bound, harmonics=1):
+    """Pelvis height (k,) (m) at the left leg's gait cycles c (k,): the bound's mean and first ``harmonics``
+    harmonics of the step (period half a cycle, least squares over all samples), shifted down until it is
+    nowhere above ``bound`` (k,): smooth in the gait phase, touching the bound where the legs reach furthest."""
+    cols = [np.ones_like(c)]
+    for h in range(1, harmonics + 1):
+        cols += [np.cos(4 * np.pi * h * c), np.sin(4 * np.pi * h * c)]
+    M = np.stack(cols, axis=1)
+    coef = np.linalg.lstsq(M, bound, rcond=None)[0]
+    z = M @ coef
+    return z - (z - bound).max()
+
+
+class _Walker:
+    """The feet, the arms and the kinematics of one planned walk (module docstring, steps 1 and 4)."""
+
+    def __init__(self, model, stride_time, arm_swing, elbow, start_ramp, start_phase, prm):
+        self.model, self.prm, self.geo = model, prm, Geometry(model)
+        self.pl = motion._Planar(model)
+        self.stride, self.ramp, self.start_phase = stride_time, start_ramp, start_phase
+        self.arm_swing, self.elbow = arm_swing, elbow
+        self.step = table_step(model, prm.pitch) if prm.step is None else prm.step
+        self.beta0 = table_landing_pitch(prm.pitch) if prm.landing_pitch is None else prm.landing_pitch
+        self.x0 = 0.0  # the left heel at its heel strike of cycle 0 (world x)
+        self.adr = {(s, j): motion._joint_adr(model, f"{s}_{j}") for s in ("left", "right")
+                    for j in ("hip", "knee", "ankle")}
+        self.root = motion._root_adr(model)
+        self.mass, self.Iyy = self.pl.mass, _inertia_yy(model)
+
+    def cycles(self, t):
+        """The left and right legs' gait cycles (k,) at times t (s)."""
+        c = (motion.gait_time(t, self.ramp) + self.start_phase * self.stride) / self.stride + 1e-9
+        return c, c + 0.5
+
+    def feet(self, t):
+        """[(ankle (k, 2), foot pitch (k,)) left, right] at times t."""
+        prm, geo = self.prm, self.geo
+        cl, cr = self.cycles(t)
+        args = (self.step, geo, self.beta0, prm.toe_off_pitch, prm.swing_lift, prm.heel_off, prm.pitch)
+        return [foot_poses(cl, self.x0, *args), foot_poses(cr, self.x0 - self.step, *args)]
+
+    def zmp_ref(self, t):
+        return reference_zmp(self.cycles(t)[0], self.x0, self.step, self.geo, self.prm.zmp_heel, self.prm.zmp_toe,
+                             self.prm.heel_off)
+
+    def support(self, t):
+        """(lo, hi) (k,) of the support polygon (world x) at times t (:func:`support_bounds`)."""
+        return support_bounds(self.feet(t), self.geo)
+
+    def height_bound(self, px, feet):
+        """Largest pelvis-origin height (k,) (world z) with both knees flexed >= knee_min, pelvis x px (k,)."""
+        g, p = self.geo, self.prm.pitch
+        r = math.sqrt(g.l1**2 + g.l2**2 + 2 * g.l1 * g.l2 * math.cos(self.prm.knee_min))
+        hip = motion._rot(np.full(1, p), g.hip)[0]
+        zs = [ank[:, 1] + np.sqrt(np.maximum(r * r - (ank[:, 0] - px - hip[0]) ** 2, 0.0)) - hip[1]
+              for ank, _ in feet]
+        return np.minimum(*zs)
+
+    def posture(self, t, px, pz, feet):
+        """qpos (k, nq) at times t with the pelvis origin at (px, pz) (world) and the feet ``feet``; the knees'
+        cosines before clipping (2, k)."""
+        cl = self.cycles(t)[0]
+        zero = lambda ph: np.zeros_like(ph)  # noqa: E731
+        q = motion.walk_angles(self.model, cl % 1.0, lambda ph: np.full_like(ph, self.prm.pitch), zero,
+                               self.arm_swing, self.elbow)
+        ax, az, ap = self.root
+        q[:, ax], q[:, az], q[:, ap] = px, pz - self.geo.pelvis_z0, self.prm.pitch
+        hip = np.stack([px, pz], axis=1) + motion._rot(q[:, ap], self.geo.hip)
+        cosk = []
+        for side, (ank, th) in zip(("left", "right"), feet):
+            ang, ck = leg_ik(hip, ank, th, q[:, ap], self.geo.l1, self.geo.l2)
+            for j, a in zip(("hip", "knee", "ankle"), ang):
+                q[:, self.adr[side, j]] = a
+            cosk.append(ck)
+        return q, np.array(cosk)
+
+    def com_offset(self, q):
+        """Whole-body centre of mass relative to the pelvis origin (k, 2)."""
+        return self.pl.feet(q)[1]
+
+    def multibody_zmp(self, q, dt):
+        """The multibody ZMP x (k,) of the posture series q (k, nq) sampled every dt (s)."""
+        ang, pos = self.pl.frames(q)
+        com = pos + motion._rot(ang, self.pl.ipos)
+        com = com + np.stack([q[:, self.root[0]], q[:, self.root[1]] + self.geo.pelvis_z0], axis=1)[:, None, :]
+        return multibody_zmp(self.mass, self.Iyy, com, ang, dt)
+
+
+def multibody_zmp(mass, Iyy, com, ang, dt):
+    """ZMP x (k,) of a motion sampled every dt (s), body centres of mass com (k, nb, 2) (world x, z), link pitches
+    ang (k, nb), masses (nb,) and inertias about y (nb,) (docs/sources.md#zmp, the multibody form; the rates by
+    central differences, one-sided at the ends):
+    p = [d/dt (sum m (x z' - z x') - sum I theta') + g sum m x] / sum m (z'' + g)."""
+    v = np.gradient(com, dt, axis=0)
+    w = np.gradient(ang, dt, axis=0)
+    K = np.einsum("b,kb->k", mass, com[:, :, 0] * v[:, :, 1] - com[:, :, 1] * v[:, :, 0]) - w @ Iyy
+    zc = com[:, :, 1] @ mass
+    zdd = np.gradient(np.gradient(zc, dt), dt)
+    return (np.gradient(K, dt) + GRAVITY * (com[:, :, 0] @ mass)) / (mass.sum() * GRAVITY + zdd)
+
+
+def table_step(model, pitch):
+    """The gait table's step (m): heel to heel at its heel strike (phase 0, the table's ankles) at pelvis pitch."""
+    one = np.array([0.0])
+    q = motion.walk_angles(model, one, lambda ph: np.full_like(ph, pitch), lambda ph: np.zeros_like(ph))
+    (lh, _), (rh, _) = motion._Planar(model).feet(q)[0]
+    return float(lh[0, 0] - rh[0, 0])
+
+
+def table_landing_pitch(pitch):
+    """The gait table's foot pitch at heel strike (rad): pitch - hip + knee - ankle at phase 0."""
+    sp = motion.gait_splines()
+    return float(pitch - sp["hip"](0.0) + sp["knee"](0.0) - sp["ankle"](0.0))
+
+
+def plan(model, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp=0.0, start_phase=0.0,
+         prm=PreviewPlan()):
+    """Plan the walk over [0, duration] (s) on the PLAN_DT grid (module docstring, steps 1-5).
+
+    Returns (walker, t (k,), pelvis x (k,), pelvis-origin height (k,) (world, m), info): info holds the cart-table
+    and multibody ZMP against the reference (m), the multibody ZMP's margin to the support (m, < 0 outside) over
+    [0, duration], the lowest knee cosine (> 1: a leg out of reach) and the centre-of-mass height z_c (m)."""
+    w = _Walker(model, stride_time, arm_swing, elbow, start_ramp, start_phase, prm)
+    n_prev = int(round(PREVIEW_S / PLAN_DT))
+    t = np.arange(int(math.ceil((duration + PREVIEW_S) / PLAN_DT)) + 1) * PLAN_DT
+    k = len(t)
+    p_ref = w.zmp_ref(np.arange(k + n_prev + 1) * PLAN_DT)  # the reference and its look-ahead beyond the plan
+    feet = w.feet(t)
+    zc = w.geo.pelvis_z0  # first guess of the centre of mass height, then the planned one
+    target, off = p_ref.copy(), np.zeros((k, 2))
+    for _ in range(prm.iterations + 1):
+        xs = cart_table_com(target, PLAN_DT, zc, target[0])[:k]
+        for _ in range(4):  # the pelvis that carries the planned centre of mass (fixed point)
+            px = xs - off[:, 0]
+            pz = pelvis_height(w.cycles(t)[0], w.height_bound(px, feet), prm.harmonics)
+            q, cosk = w.posture(t, px, pz, feet)
+            off = w.com_offset(q)
+        p_cart = cart_table_zmp(xs, PLAN_DT, zc)
+        p_mb = w.multibody_zmp(q, PLAN_DT)
+        target = p_ref.copy()
+        target[:k] -= p_mb - p_cart  # Kajita's second stage: the reference less the multibody model's departure
+        zc = float(np.mean(pz + off[:, 1]))
+    use = t <= duration + 1e-9
+    lo, hi = w.support(t)
+    margin = np.minimum(p_mb - lo, hi - p_mb)[use]
+    info = dict(step=w.step, landing_pitch=w.beta0, z_c=zc, com_error_m=float(np.abs(xs - px - off[:, 0]).max()),
+                cart_zmp_error_m=float(np.abs(p_cart - p_ref[:k])[use].max()),
+                multibody_zmp_error_m=float(np.abs(p_mb - p_ref[:k])[use].max()),
+                zmp_min_margin_m=float(margin.min()), zmp_inside_share=float(np.mean(margin >= 0.0)),
+                knee_cos_max=float(cosk[:, use].max()), pelvis_height_min_m=float(pz[use].min()))
+    return w, t, px, pz, info
+
+
+def walk(model, dt, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp=0.0, start_phase=0.0,
+         prm=PreviewPlan()):
+    """The preview-planned walk (:func:`plan`) sampled every dt (s) over [0, duration] into a motion.Reference:
+    the pelvis x and height by cubic splines through the plan, the feet and the legs' inverse kinematics at every
+    sample (the feet exactly on their planned poses)."""
+    w, tp, px, pz, info = plan(model, duration, stride_time, arm_swing, elbow, start_ramp, start_phase, prm)
+    t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
+    q, _ = w.posture(t, CubicSpline(tp, px)(t), CubicSpline(tp, pz)(t), w.feet(t))
+    lengths = body.joint_reference_to_lengths(model, q)
+    ramp = f", from rest over {start_ramp} s" if start_ramp > 0 else ""
+    ref = motion.Reference(t, q, lengths, f"level walking{ramp}, stride {stride_time} s, step {w.step:.3f} m: "
+                           "centre of mass by ZMP preview control (Kajita et al. 2003), legs by inverse kinematics")
+    ref.info = info
+    return ref
