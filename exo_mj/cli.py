@@ -111,7 +111,7 @@ def _cmd_render(args):
 
     out = render.render_run(args.run_dir, args.out, camera=args.camera, width=args.width, height=args.height,
                             fps=args.fps, shadows=args.shadows, progress=_progress_printer("render"),
-                            workers=args.workers, samples=args.samples)
+                            workers=args.workers, antialias=args.antialias, samples=args.samples)
     print(f"wrote {out}")
     return 0
 
@@ -235,8 +235,10 @@ def build_parser():
     s.add_argument("--shadows", action="store_true", help="shadows and floor reflection (about 4x slower)")
     s.add_argument("--workers", type=int, default=1,
                    help="processes that render frames (default 1: software OpenGL already uses every core)")
-    s.add_argument("--samples", type=int, default=4,
-                   help="anti-aliasing samples per pixel (default 4; 0 is faster with software OpenGL, jagged)")
+    s.add_argument("--antialias", default="fxaa",
+                   help="fxaa (default: edges smoothed after drawing), msaa (multisampling, ~2.5x slower a frame with "
+                        "software OpenGL) or none")
+    s.add_argument("--samples", type=int, default=4, help="samples per pixel of --antialias msaa (default 4)")
     s.set_defaults(func=_cmd_render)
 
     s = sub.add_parser("plot", help="write the plots of a saved run")

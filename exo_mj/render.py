@@ -7,6 +7,13 @@ only the cursor and the time label are blitted onto the cached background, so
 the strip costs a few milliseconds a frame. Cylinder tendons are drawn and
 coloured by their force: red pushes the rod out, blue pulls it in, grey is idle. On the floor, a yellow disc marks
 the zero-moment point and a green strip the support polygon (exo_mj.balance_analysis, recomputed from the bundle).
+
+Anti-aliasing (``antialias``): "fxaa" (the default) draws one sample per pixel and smooths the edges afterwards
+(exo_mj.antialias); "msaa" is MuJoCo's multisampling (``samples`` per pixel); "none" leaves the edges jagged. With
+software OpenGL the multisampled image costs ~2.5x a one-sample frame, FXAA about a tenth of one (benchmarks/README.md,
+"Video and demo (session 6)"). One process draws frame k + 1 while it finishes frame k: the OpenGL commands of the
+next frame are flushed to llvmpipe's rasteriser threads before this thread anti-aliases the last one, draws its strip
+chart and hands it to the encoder.
 """
 
 import os
@@ -27,6 +34,7 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from exo_mj import antialias as aa  # noqa: E402
 from exo_mj import atomic, body  # noqa: E402
 from exo_mj import constants as C  # noqa: E402
 from exo_mj.errors import InputError  # noqa: E402
@@ -39,10 +47,12 @@ IDLE_RGBA = np.array([0.55, 0.55, 0.55, 1.0])
 PUSH_RGBA = np.array([0.90, 0.10, 0.05, 1.0])
 PULL_RGBA = np.array([0.10, 0.30, 0.95, 1.0])
 MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full-body shot
+#: the anti-aliasing methods of :func:`render_run` (``video.antialias``)
+ANTIALIAS = ("fxaa", "msaa", "none")
 
 
 def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,
-               shadows=False, workers=1, samples=4):
+               shadows=False, workers=1, antialias="fxaa", samples=4):
     """Render a saved run to an MP4 video.
 
     Frame k shows t = time[0] + k / fps, for k in 0 .. round(fps * duration) - 1
@@ -60,9 +70,12 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
         shadows: draw shadows and the floor reflection. Off by default: with software OpenGL (no GPU) they make a
             frame about 4x slower (measured 3.2 s against 0.7 s per 1280x540 view on this 2-core VM under load,
             benchmarks/README.md), for no information about the motion.
-        samples: multisample anti-aliasing, samples per pixel (``model.vis.quality.offsamples``; MuJoCo's default
-            4). With software OpenGL the multisampled image costs most of a frame's time: 0 draws frames 1.5-2.5x
-            faster, with jagged edges (benchmarks/README.md).
+        antialias: "fxaa" (one sample per pixel, edges smoothed afterwards by :func:`exo_mj.antialias.fxaa`),
+            "msaa" (MuJoCo's multisampling, ``samples`` per pixel) or "none". With software OpenGL "msaa" costs
+            ~2.5x a one-sample frame and "fxaa" ~1.1x, at close to the multisampled edges (benchmarks/README.md,
+            "Video and demo (session 6)", with side-by-side crops).
+        samples: samples per pixel of "msaa" (``model.vis.quality.offsamples``; MuJoCo's default 4; llvmpipe
+            draws 2 as slowly as 4).
         workers: processes that render frames (each its own OpenGL context; this process encodes them in order).
             1 (the default): render here, no process started. With software OpenGL (Mesa's llvmpipe) one process
             already rasterises on every core, and a pool of processes was slower (0.90x with 2 workers on 2 cores,
@@ -99,8 +112,10 @@ def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fp
     frame_times = t0 + np.arange(n_frames) / fps
     if not 0 <= int(samples) <= 16:
         raise InputError("command line", "--samples", f"{samples}: must be in [0, 16]")
-    look = dict(camera=camera, width=width, height=height, strip=strip, shadows=shadows, samples=int(samples),
-                zmp=_zmp_track(run))
+    if antialias not in ANTIALIAS:
+        raise InputError("command line", "--antialias", f"{antialias!r}: must be one of {', '.join(ANTIALIAS)}")
+    look = dict(camera=camera, width=width, height=height, strip=strip, shadows=shadows, antialias=antialias,
+                samples=int(samples), zmp=_zmp_track(run))
     n_workers = worker_count(workers, n_frames)
 
     atomic.make_dir(out.parent)
@@ -157,7 +172,7 @@ class _FrameSource:
 
     def __call__(self, times):
         if self.pool is None:
-            return (self.painter.draw(t) for t in times)
+            return self.painter.frames(times)
         return self.pool.imap(_worker_draw, times, chunksize=2)
 
     def __enter__(self):
@@ -194,9 +209,9 @@ class _Painter:
     """Draws the frame of one time (s): the 3-D view (tendons and cylinders coloured by force, the ZMP on the floor)
     above the strip chart. RGB uint8, shape (height, width, 3)."""
 
-    def __init__(self, model, run, camera, width, height, strip, shadows, samples, zmp):
-        self.model, self.run, self.camera, self.shadows, self.zmp = model, run, camera, shadows, zmp
-        model.vis.quality.offsamples = samples
+    def __init__(self, model, run, camera, width, height, strip, shadows, antialias, samples, zmp):
+        self.model, self.run, self.shadows, self.zmp, self.antialias = model, run, shadows, zmp, antialias
+        model.vis.quality.offsamples = samples if antialias == "msaa" else 0
         strip_h = _even(round(height * STRIP_FRACTION)) if strip else 0
         self.view_h = height - strip_h
         # The offscreen framebuffer must be at least as large as the image.
@@ -214,36 +229,103 @@ class _Painter:
             self.cyl_forces = None
         self.opt = mujoco.MjvOption()
         self.opt.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = True
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self.camera.fixedcamid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         self.data = mujoco.MjData(model)
         self.chart = _StripChart(run, width, strip_h) if strip else None
         self.frame = np.empty((height, width, 3), np.uint8)
-        self.renderer = mujoco.Renderer(model, height=self.view_h, width=width)
+        self.raw = np.empty((self.view_h, width, 3), np.uint8)  # the view as read, top row first
+        self.luma = np.empty((self.view_h, width), np.float32)  # FXAA's scratch
+        self.view = _View(model, width, self.view_h)
         # the first image of a new OpenGL context can differ from later ones by a level of a colour: draw one to
         # throw away, so that every frame is the same whichever process draws it
         self.draw(run.time[0])
 
     def draw(self, t):
-        model, data, run, renderer = self.model, self.data, self.run, self.renderer
+        """The frame at time t (s); the array is reused by the next call."""
+        self._submit(t)
+        self.view.read(self.raw)
+        return self._compose(t)
+
+    def frames(self, times):
+        """The frames at ``times`` in order, each drawn while the one before is finished: the next frame's OpenGL
+        commands are flushed to the rasteriser's threads before this thread anti-aliases the last frame and draws
+        its strip (the same images as :meth:`draw`; each array is reused by the next frame)."""
+        times = list(times)
+        if times:
+            self._submit(times[0])
+        for k, t in enumerate(times):
+            self.view.read(self.raw)
+            if k + 1 < len(times):
+                self._submit(times[k + 1])
+            yield self._compose(t)
+
+    def _submit(self, t):
+        """Pose the body at time t (s), build the scene and send it to OpenGL (returns before it is drawn)."""
+        model, data, run, view = self.model, self.data, self.run, self.view
         data.qpos[:] = _interp_qpos(model, run.time, run.qpos, t)
         for tid, force in self.tendons:
             model.tendon_rgba[tid] = _force_rgba(np.interp(t, run.time, force) / self.force_scale)
         # mj_forward fills tendon paths and tracking-camera poses, not just body poses.
         mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera=self.camera, scene_option=self.opt)
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.shadows
+        mujoco.mjv_updateScene(model, data, self.opt, None, self.camera, mujoco.mjtCatBit.mjCAT_ALL, view.scene)
+        view.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.shadows
+        view.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.shadows
         if self.cyl_forces is not None:
             rgbas = [_force_rgba(np.interp(t, run.time, f) / self.force_scale) for f in self.cyl_forces]
-            body.add_cylinder_geoms(model, data, renderer.scene, barrel_rgbas=rgbas)
+            body.add_cylinder_geoms(model, data, view.scene, barrel_rgbas=rgbas)
         if self.zmp is not None:
-            _add_zmp_marker(renderer.scene, run.time, self.zmp, t)
-        self.frame[:self.view_h] = renderer.render()
+            _add_zmp_marker(view.scene, run.time, self.zmp, t)
+        view.start()
+
+    def _compose(self, t):
+        """The frame at time t (s) from the view's pixels in ``self.raw``: anti-aliased, with the strip below."""
+        if self.antialias == "fxaa":
+            aa.fxaa(self.raw, out=self.frame[:self.view_h], luma=self.luma)
+        else:
+            self.frame[:self.view_h] = self.raw
         if self.chart is not None:
             self.frame[self.view_h:] = self.chart.draw(t)
         return self.frame
 
     def close(self):
-        self.renderer.close()
+        self.view.close()
+
+
+class _View:
+    """MuJoCo's offscreen image of a scene in its own OpenGL context, in two halves: :meth:`start` sends the scene
+    and flushes (llvmpipe rasterises it on its own threads), :meth:`read` waits for the pixels."""
+
+    def __init__(self, model, width, height):
+        self.gl = mujoco.GLContext(width, height)
+        self.gl.make_current()
+        from OpenGL import GL  # PyOpenGL (MuJoCo's EGL and OSMesa back-ends use it); only once a context exists
+
+        self._flush = GL.glFlush
+        self.context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
+        self.scene = mujoco.MjvScene(model, maxgeom=10000)  # mujoco.Renderer's default
+        self.rect = mujoco.MjrRect(0, 0, width, height)
+        self.pixels = np.empty((height, width, 3), np.uint8)  # OpenGL's order: bottom row first
+
+    def start(self):
+        self.gl.make_current()
+        mujoco.mjr_render(self.rect, self.scene, self.context)
+        self._flush()  # starts the rasteriser now instead of in read()
+
+    def read(self, out):
+        """The image into ``out`` (uint8, (height, width, 3)), top row first."""
+        self.gl.make_current()
+        mujoco.mjr_readPixels(self.pixels, None, self.rect, self.context)
+        out[:] = self.pixels[::-1]
+
+    def close(self):
+        if self.context is not None:
+            self.gl.make_current()
+            self.context.free()
+            self.context = None
+            self.gl.free()
 
 
 ZMP_RGBA = np.array([1.0, 0.85, 0.0, 1.0], np.float32)  # the ZMP disc on the floor

@@ -89,18 +89,15 @@ def run_scenario(sc, out, force=False, video=None, progress=True, plots=True, re
     write_json(tmp / "summary.json", summary)
     code = 0
     if result.error is None:
-        if plots:
-            from exo_mj.plots import make_plots
+        from exo_mj.products import write_products
 
-            make_plots(tmp)
-        want_video = sc.video.enabled if video is None else video
-        if want_video and mode.has_body:
-            from exo_mj import render
-
-            v = sc.video
-            render.render_run(tmp, tmp / "video.mp4", camera=v.camera, width=v.width, height=v.height, fps=v.fps,
-                              shadows=v.shadows, samples=v.samples, workers=render_workers,
-                              progress=_render_progress() if progress else None)
+        want_video = (sc.video.enabled if video is None else video) and mode.has_body
+        v = sc.video
+        # the plots and the video at the same time (the plots in a second process), each file written atomically
+        write_products(tmp, plots=plots, progress=_render_progress() if progress and want_video else None,
+                       video=dict(out_path=tmp / "video.mp4", camera=v.camera, width=v.width, height=v.height,
+                                  fps=v.fps, shadows=v.shadows, antialias=v.antialias, samples=v.samples,
+                                  workers=render_workers) if want_video else None)
     else:
         atomic.write_text(tmp / "INCOMPLETE", f"{status}: {summary.get('error', '')}\n")
         code = 1 if status == "diverged" else 130

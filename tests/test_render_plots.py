@@ -5,6 +5,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported (via exo_mj.render)
 
 import json  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import imageio.v2 as imageio  # noqa: E402
 import numpy as np  # noqa: E402
@@ -210,15 +211,91 @@ def test_frames_rendered_by_worker_processes_give_the_same_video(body_run, tmp_p
     assert render.worker_count(None, 10) == 1 and render.worker_count(3, 10) == 3  # too few frames to start one
 
 
-def test_render_without_antialiasing(body_run, tmp_path):
-    """video.samples = 0: the same scene without multisampling differs only along edges (a few % of the pixels)."""
-    aa = np.stack(imageio.mimread(render_run(body_run, tmp_path / "aa.mp4", width=W, height=H, fps=FPS)))
-    raw = np.stack(imageio.mimread(render_run(body_run, tmp_path / "raw.mp4", width=W, height=H, fps=FPS, samples=0)))
+def test_render_antialias_methods(body_run, rendered, tmp_path):
+    """video.antialias: without anti-aliasing the frames differ from the multisampled ones only along edges (a few %
+    of the pixels); FXAA (the default, ``rendered``) brings those pixels closer to the multisampled ones."""
+    _, fxaa, _ = rendered
+    msaa = np.stack(imageio.mimread(render_run(body_run, tmp_path / "ms.mp4", width=W, height=H, fps=FPS,
+                                               antialias="msaa")))
+    raw = np.stack(imageio.mimread(render_run(body_run, tmp_path / "raw.mp4", width=W, height=H, fps=FPS,
+                                              antialias="none")))
     view = slice(0, H * 3 // 4)
-    changed = np.abs(aa[:, view].astype(int) - raw[:, view]).max(axis=-1) > 24
+    changed = np.abs(msaa[:, view].astype(int) - raw[:, view]).max(axis=-1) > 24
     assert 0.0 < changed.mean() < 0.2
+    # on those edge pixels FXAA is nearer the multisampled colours (elsewhere it also softens texture edges, which
+    # multisampling leaves alone)
+    err_raw = np.abs(raw[:, view].astype(float) - msaa[:, view])[changed].mean()
+    err_fxaa = np.abs(fxaa[:, view].astype(float) - msaa[:, view])[changed].mean()
+    assert err_fxaa < err_raw
     with pytest.raises(InputError, match="--samples"):
         render_run(body_run, tmp_path / "x.mp4", width=W, height=H, samples=-1)
+    with pytest.raises(InputError, match="--antialias: 'smaa': must be one of fxaa, msaa, none"):
+        render_run(body_run, tmp_path / "x.mp4", width=W, height=H, antialias="smaa")
+
+
+def _edge_image(h, w, slope, y0, lo=40, hi=220, ss=16):
+    """A dark/bright half-plane split by the line y = y0 + slope x (px; pixel centres at k + 1/2): (the exact image,
+    each pixel the mean over its area (16 x 16 samples), float (h, w, 3); the aliased one, each pixel its centre's
+    colour, uint8)."""
+    o = (np.arange(ss) + 0.5) / ss
+    ys = np.arange(h)[:, None, None, None] + o[None, None, :, None]
+    xs = np.arange(w)[None, :, None, None] + o[None, None, None, :]
+    cover = (ys > y0 + slope * xs).mean(axis=(2, 3))
+    centre = (np.arange(h)[:, None] + 0.5 > y0 + slope * (np.arange(w)[None, :] + 0.5)).astype(float)
+    return [np.repeat((lo + (hi - lo) * c)[..., None], 3, axis=2) for c in (cover, centre)]
+
+
+@pytest.mark.parametrize("slope, y0", [(0.1, 20.0), (0.25, 20.0), (-0.3, 40.0), (2.0, -40.0)])
+def test_fxaa_brings_a_jagged_edge_closer_to_its_area_coverage(slope, y0):
+    """FXAA of an edge drawn with one sample per pixel: nearer the exact image (each pixel the share of its area on
+    either side) than the jagged input, by at least half, for shallow and steep edges (a 45 degree staircase gains
+    nothing: FXAA's known blind spot); a flat image passes unchanged; the same input gives the same bytes."""
+    from exo_mj.antialias import fxaa
+
+    exact, jagged = _edge_image(64, 64, slope, y0)
+    jagged = np.round(jagged).astype(np.uint8)
+    out = fxaa(jagged)
+    assert np.abs(out - exact).mean() < 0.5 * np.abs(jagged - exact).mean()
+    assert np.array_equal(fxaa(jagged), out)
+    flat = np.full((20, 30, 3), 77, np.uint8)
+    assert np.array_equal(fxaa(flat), flat)
+
+
+def _bundle_copy(body_run, dest):
+    import shutil
+
+    return Path(shutil.copytree(body_run, dest, ignore=shutil.ignore_patterns("*.mp4", "plots")))
+
+
+def test_plots_drawn_beside_the_video_give_the_same_files(body_run, rendered, tmp_path):
+    """write_products draws the plots in a second process while this one renders the video: the same files, bit for
+    bit, as drawn one after the other (the ``rendered`` fixture's video; make_plots here)."""
+    from exo_mj.products import write_products
+
+    run = _bundle_copy(body_run, tmp_path / "run")
+    write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS))
+    assert (run / "video.mp4").read_bytes() == rendered[0].read_bytes()
+    one_by_one = make_plots(body_run, tmp_path / "one_by_one")
+    assert sorted(os.listdir(run / "plots")) == sorted(p.name for p in one_by_one)  # no temporary files either
+    for p in one_by_one:
+        assert (run / "plots" / p.name).read_bytes() == p.read_bytes()
+
+
+def test_a_failing_product_leaves_the_other_complete(body_run, tmp_path):
+    """The plots fail (their directory's name is taken by a file): the video is still written, then the plots'
+    error raised; the video fails (no such camera): the plots are all written, then the video's error raised."""
+    from exo_mj.products import write_products
+
+    run = _bundle_copy(body_run, tmp_path / "a")
+    (run / "plots").write_text("not a directory")
+    with pytest.raises(InputError, match="plots"):
+        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS))
+    assert len(imageio.mimread(run / "video.mp4")) == FPS
+    run = _bundle_copy(body_run, tmp_path / "b")
+    with pytest.raises(InputError, match="no camera named nope"):
+        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", camera="nope", width=W, height=H))
+    assert len(list((run / "plots").glob("*.png"))) == 9 and not (run / "video.mp4").exists()
+    assert not [f for f in run.rglob(".*")]  # no temporary file left by either
 
 
 def test_interrupted_render_with_workers_stops_them_and_leaves_nothing(body_run, tmp_path):
