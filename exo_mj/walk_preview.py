@@ -6,30 +6,34 @@ and searches pelvis pitch, swing ankle, rocker and step for a ZMP inside the sup
 path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the pattern generator's:
 
 1. **the feet** (:func:`foot_poses`), each a rigid box sole, in its own gait phase phi (heel strike at 0):
-   heel rocker 0 <= phi < FOOT_FLAT (pitch beta0 (1 - S(s)), S the quintic smoothstep, the heel pinned on
-   the floor), flat to 50 %, toe rocker to TOE_OFF (pitch theta_to S(s), the toe pinned), swing to the next heel
-   strike 2 steps ahead (the toe rocker from ``heel_off``; heel x and z, pitch by the smoothstep between the toe-off and the landing pose, z plus a
-   lift A 16 s^2 (1 - s)^2): every contact starts and ends at rest (and without acceleration), the swing heel lands at rest;
-2. **the reference ZMP** (:func:`reference_zmp`), piecewise linear in the leading foot's phase: from ``zmp_toe``
-   behind the trailing toe at the heel strike to ``zmp_heel`` ahead of the leading heel at foot flat, to
-   ``zmp_toe`` behind the leading toe at the opposite heel strike;
-3. **the centre of mass** x by the preview servo (:func:`preview_gains`, :func:`preview`) on the cart-table
-   p = x - z_c x'' / g, discretised at PLAN_DT with the jerk as input (Kajita et al. 2003, Sec. III; the optimal
-   preview servo of Katayama et al. 1985 that it uses: integral of the ZMP error, state feedback, preview of the
-   reference over PREVIEW_S);
-4. **the pelvis** (:func:`_pelvis_and_legs`): pitch constant (``pitch``), x so that the whole-body centre of mass
-   (every body, the arms swinging as in exo_mj.motion.walk_angles) is the planned one (fixed point), height the
-   the mean and first harmonic of the step of the reach bound (each knee flexed at least ``knee_min``), shifted down
-   to lie under it, and each
-   leg's hip, knee and ankle from the pelvis and foot pose analytically (:func:`leg_ik`);
+   heel rocker 0 <= phi < FOOT_FLAT (pitch beta0 (1 - S(s)), S the quintic smoothstep, the heel pinned on the
+   floor), flat to ``heel_off``, toe rocker to TOE_OFF (pitch theta_to S(s), the toe pinned), swing to the next
+   heel strike 2 steps ahead (the heel's x and z by S, z plus a lift A 16 s^2 (1 - s)^2, the pitch the gait
+   table's foot pitch plus a departure from the toe rocker's end that fades out): every contact starts and ends at
+   rest without acceleration, the swing heel lands at rest;
+2. **the reference ZMP** (:func:`reference_zmp`), piecewise linear in the leading foot's phase: ``zmp_toe`` ahead
+   of the trailing toe at the heel strike, ``zmp_heel`` ahead of the leading heel at foot flat, ``zmp_toe``
+   behind the leading toe from ``heel_off``;
+3. **the centre of mass** x (:func:`cart_table_com`): Kajita et al.'s (2003, Sec. III) preview problem on the
+   cart-table, min sum Qe (p - p_ref)^2 + R u^2, p = x - z_c x'' / g, u the jerk, solved over the whole (known)
+   reference at once from rest (the causal preview servo of Katayama et al. 1985 that Kajita et al. use spiked
+   from rest: docs/balance.md#session-6-zmp-preview-planning); the reference runs PREVIEW_S past the walk's end;
+4. **the pelvis** (:meth:`_Walker.posture`, :func:`pelvis_height`): pitch constant (``pitch``), x so that the
+   whole-body centre of mass (every body, the arms swinging as in exo_mj.motion.walk_angles) is the planned one
+   (fixed point), height the mean and first ``harmonics`` harmonics of the step of the legs' reach bound (each knee
+   flexed at least ``knee_min``) shifted down to lie under it; each leg's hip, knee and ankle from the pelvis and
+   foot pose analytically (:func:`leg_ik`);
 5. **Kajita's second stage**: the multibody ZMP of that motion (every body's mass and rotational inertia,
-   :func:`multibody_zmp`) departs from the cart-table's by d; the preview servo is run again on p_ref - d and
+   :func:`multibody_zmp`) departs from the cart-table's by d; the centre of mass is planned again for p_ref - d and
    steps 4-5 repeat ``iterations`` times.
 
 The plan is sampled on the body's time grid into a :class:`exo_mj.motion.Reference` (the pelvis x and height
 interpolated from PLAN_DT by cubic splines, the feet and the inverse kinematics at every body step). It starts at
 rest at ``start_phase`` (left mid-stance: the right foot in the air, the centre of mass over the left sole) and
-speeds up over ``start_ramp`` (exo_mj.motion.gait_time). Seconds of CPU, nothing solved iteratively.
+speeds up over ``start_ramp`` (exo_mj.motion.gait_time). Under a second of CPU.
+
+Status (docs/balance.md#session-6-zmp-preview-planning): with the default choices the hips and ankles leave their
+joint ranges, so a walk with this plan stops at the reference check; an option, not the default.
 
 Units: SI (m, rad, s); x forward, z up, pitch about +y (positive: toe / trunk down-forward).
 """
@@ -49,7 +53,7 @@ from exo_mj.balance import GRAVITY, _inertia_yy
 
 FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
 PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
-PREVIEW_S = 1.6  # s, preview horizon (Kajita et al. 2003: 1.6 s); >= one step of the walk
+PREVIEW_S = 1.6  # s, the reference planned past the walk's end (Kajita et al. 2003's preview: 1.6 s)
 ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
 Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
 
