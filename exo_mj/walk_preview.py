@@ -12,8 +12,8 @@ path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the
    table's foot pitch plus a departure from the toe rocker's end that fades out): every contact starts and ends at
    rest without acceleration, the swing heel lands at rest;
 2. **the reference ZMP** (:func:`reference_zmp`), piecewise linear in the leading foot's phase: ``zmp_toe`` ahead
-   of the trailing toe at the heel strike, ``zmp_heel`` ahead of the leading heel at foot flat, ``zmp_toe``
-   behind the leading toe from ``heel_off``;
+   of the trailing toe at the heel strike, ``zmp_heel`` ahead of the leading heel at foot flat, on the leading
+   toe line from ``heel_off`` (the foot on its toe edge);
 3. **the centre of mass** x (:func:`cart_table_com`): Kajita et al.'s (2003, Sec. III) preview problem on the
    cart-table, min sum Qe (p - p_ref)^2 + R u^2, p = x - z_c x'' / g, u the jerk, solved over the whole (known)
    reference at once from rest (the causal preview servo of Katayama et al. 1985 that Kajita et al. use spiked
@@ -54,6 +54,7 @@ from exo_mj.balance import GRAVITY, _inertia_yy
 FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
 PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
 PREVIEW_S = 1.6  # s, the reference planned past the walk's end (Kajita et al. 2003's preview: 1.6 s)
+SWING_TABLE = (0.3, 0.7)  # fractions of the swing between which the swing leg is the gait table's (D)
 ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
 Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
 
@@ -70,15 +71,15 @@ class PreviewPlan:
     swing_lift (m): the swing foot's added lift at mid-swing; harmonics: of the step in the pelvis height; iterations: Kajita's second-stage passes.
     """
 
-    step: float | None = None
+    step: float | None = 0.55
     landing_pitch: float | None = None
     toe_off_pitch: float = 0.73
-    heel_off: float = 0.4
+    heel_off: float = 0.37
     pitch: float = 0.04
     knee_min: float = 0.10
     zmp_heel: float = 0.05
     zmp_toe: float = 0.02
-    swing_lift: float = 0.03
+    swing_lift: float = 0.05
     harmonics: int = 4
     iterations: int = 3
 
@@ -142,7 +143,6 @@ def foot_poses(c, x0, step, geo, beta0, theta_to, lift, heel_off=0.5, pitch=0.04
     heel_off = toe_off - motion._rot(np.full_like(s, theta_to), geo.toe - geo.heel)
     landing = np.stack([xh[swing] + 2.0 * step, np.zeros_like(s)], axis=1)
     point[swing] = heel_off + (landing - heel_off) * S[:, None]
-    point[swing, 1] += lift * 16.0 * s * s * (1.0 - s) ** 2
     ankle = point - motion._rot(th, corner)
     return ankle, th
 
@@ -150,7 +150,7 @@ def foot_poses(c, x0, step, geo, beta0, theta_to, lift, heel_off=0.5, pitch=0.04
 def reference_zmp(c_left, x0, step, geo, zmp_heel, zmp_toe, heel_off=0.5):
     """Reference ZMP x (k,) at the left leg's gait cycles c_left (k,): per half cycle (the leading foot's heel at
     x0 + h step, h = floor(2 c_left)) piecewise linear in its phase: trailing toe + zmp_toe at 0 (that foot then
-    rolls on its toe), leading heel + zmp_heel at FOOT_FLAT, leading toe - zmp_toe from ``heel_off`` to 0.5 (the foot starting to roll on its toe): a jump of
+    rolls on its toe), leading heel + zmp_heel at FOOT_FLAT, the leading toe line from ``heel_off`` to 0.5 (the foot rolls on its toe there): a jump of
     2 zmp_toe at each heel strike, which the centre-of-mass plan smooths."""
     h = np.floor(2.0 * c_left)
     psi = (2.0 * c_left - h) / 2.0
@@ -158,7 +158,7 @@ def reference_zmp(c_left, x0, step, geo, zmp_heel, zmp_toe, heel_off=0.5):
     toe = heel + geo.foot_len
     ds = psi < FOOT_FLAT
     a = np.where(ds, toe - step + zmp_toe, heel + zmp_heel)
-    b = np.where(ds, heel + zmp_heel, toe - zmp_toe)
+    b = np.where(ds, heel + zmp_heel, toe)
     w = np.where(ds, psi / FOOT_FLAT, np.minimum((psi - FOOT_FLAT) / (heel_off - FOOT_FLAT), 1.0))
     return a + (b - a) * w
 
@@ -224,6 +224,13 @@ def leg_ik(hip, ankle, foot_pitch, pelvis_pitch, l1, l2):
     return np.stack([pelvis_pitch - a1, knee, a1 + knee - foot_pitch]), cos_k
 
 
+def swing_lift(ph, lift):
+    """The swing ankle's lift (m) at leg phases ph: ``lift`` from 20 % of the swing to 70 %, rising and falling by
+    the smoothstep, 0 at toe-off and landing."""
+    s = np.clip((ph - TOE_OFF) / (1.0 - TOE_OFF), 0.0, 1.0)
+    return lift * _smoothstep(s / 0.2) * (1.0 - _smoothstep((s - 0.7) / 0.3))
+
+
 def pelvis_height(c, bound, harmonics=1):
     """Pelvis height (k,) (m) at the left leg's gait cycles c (k,): the bound's mean and first ``harmonics``
     harmonics of the step (period half a cycle, least squares over all samples), shifted down until it is
@@ -282,8 +289,20 @@ class _Walker:
               for ank, _ in feet]
         return np.minimum(*zs)
 
+    def swing_weight(self, t):
+        """(2, k) weight of the gait table's joint angles in each leg [left, right] at times t: 0 in stance, rising
+        by the smoothstep from toe-off to SWING_TABLE[0] of the swing, 1 to SWING_TABLE[1], back to 0 at the
+        landing (the planned, inverse-kinematics leg at both ends: the toe leaves and the heel lands at rest)."""
+        lo, hi = SWING_TABLE
+        out = []
+        for c in self.cycles(t):
+            s = np.clip(((c % 1.0) - TOE_OFF) / (1.0 - TOE_OFF), 0.0, 1.0)
+            out.append(np.where(s < lo, _smoothstep(s / lo), 1.0 - _smoothstep((s - hi) / (1.0 - hi))))
+        return np.array(out)
+
     def posture(self, t, px, pz, feet):
-        """qpos (k, nq) at times t with the pelvis origin at (px, pz) (world) and the feet ``feet``; the knees'
+        """qpos (k, nq) at times t with the pelvis origin at (px, pz) (world) and the feet ``feet`` (the swing legs
+        blended toward the gait table's by :meth:`swing_weight`, the ankle lifted by :func:`swing_lift`); the knees'
         cosines before clipping (2, k)."""
         cl = self.cycles(t)[0]
         zero = lambda ph: np.zeros_like(ph)  # noqa: E731
@@ -293,8 +312,20 @@ class _Walker:
         q[:, ax], q[:, az], q[:, ap] = px, pz - self.geo.pelvis_z0, self.prm.pitch
         hip = np.stack([px, pz], axis=1) + motion._rot(q[:, ap], self.geo.hip)
         cosk = []
-        for side, (ank, th) in zip(("left", "right"), feet):
-            ang, ck = leg_ik(hip, ank, th, q[:, ap], self.geo.l1, self.geo.l2)
+        sp, wt = motion.gait_splines(), self.swing_weight(t)
+        g = self.geo
+        for leg, (side, (ank, th), c) in enumerate(zip(("left", "right"), feet, self.cycles(t))):
+            ang, ck = leg_ik(hip, ank, th, q[:, ap], g.l1, g.l2)
+            sw = wt[leg] > 0.0
+            if sw.any():  # mid-swing: the gait table's swing leg, its ankle lifted by lift(s) (inverse kinematics)
+                ph = c[sw] % 1.0
+                a = ang[:, sw] + wt[leg][sw] * (np.array([sp[j](ph) for j in ("hip", "knee", "ankle")]) - ang[:, sw])
+                a1 = q[sw, ap] - a[0]
+                a2 = a1 + a[1]
+                fk = hip[sw] - np.stack([g.l1 * np.sin(a1) + g.l2 * np.sin(a2), g.l1 * np.cos(a1) + g.l2 * np.cos(a2)],
+                                        axis=1)
+                fk[:, 1] += swing_lift(ph, self.prm.swing_lift)
+                ang[:, sw], ck[sw] = leg_ik(hip[sw], fk, a2 - a[2], q[sw, ap], g.l1, g.l2)
             for j, a in zip(("hip", "knee", "ankle"), ang):
                 q[:, self.adr[side, j]] = a
             cosk.append(ck)
@@ -353,7 +384,7 @@ def plan(model, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp
     p_ref = w.zmp_ref(np.arange(k + n_prev + 1) * PLAN_DT)  # the reference and its look-ahead beyond the plan
     feet = w.feet(t)
     zc = w.geo.pelvis_z0  # first guess of the centre of mass height, then the planned one
-    target, off = p_ref.copy(), np.zeros((k, 2))
+    target, off, pz = p_ref.copy(), np.zeros((k, 2)), np.full(k, w.geo.pelvis_z0)
     for _ in range(prm.iterations + 1):
         xs = cart_table_com(target, PLAN_DT, zc, target[0])[:k]
         for _ in range(4):  # the pelvis that carries the planned centre of mass (fixed point)
@@ -384,7 +415,8 @@ def walk(model, dt, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_
     sample (the feet exactly on their planned poses)."""
     w, tp, px, pz, info = plan(model, duration, stride_time, arm_swing, elbow, start_ramp, start_phase, prm)
     t = np.arange(int(math.ceil(duration / dt)) + 2) * dt
-    q, _ = w.posture(t, CubicSpline(tp, px)(t), CubicSpline(tp, pz)(t), w.feet(t))
+    pxs, pzs = CubicSpline(tp, px)(t), CubicSpline(tp, pz)(t)
+    q, _ = w.posture(t, pxs, pzs, w.feet(t))
     lengths = body.joint_reference_to_lengths(model, q)
     ramp = f", from rest over {start_ramp} s" if start_ramp > 0 else ""
     ref = motion.Reference(t, q, lengths, f"level walking{ramp}, stride {stride_time} s, step {w.step:.3f} m: "

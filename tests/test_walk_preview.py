@@ -42,22 +42,26 @@ def test_cart_table_com_at_rest_and_its_zmp_follows_the_reference(model, planned
 
 def test_legs_put_the_feet_exactly_on_their_planned_poses(model, planned):
     """MuJoCo's forward kinematics of the planned postures (hip, knee, ankle from leg_ik) puts each foot body at
-    its planned ankle position and pitch (1e-9 m / rad), no sole corner below the floor, and a planned flat stance
+    its planned ankle position and pitch (1e-9 m / rad) wherever the leg is not blended toward the gait table's
+    swing (swing_weight 0: stance, toe-off, landing), no sole corner below the floor, and a planned flat stance
     foot with both corners on it."""
     w, t, px, pz, info = planned
     feet = w.feet(t)
     q, cosk = w.posture(t, px, pz, feet)
     assert cosk.max() < 1.0  # every leg within reach
+    wt = w.swing_weight(t)
     d = mujoco.MjData(model)
-    err = 0.0
+    err, n = 0.0, 0
     for k in range(0, len(t), 7):
         d.qpos[:] = q[k]
         mujoco.mj_kinematics(model, d)
         for f, name in enumerate(("left_foot", "right_foot")):
+            if wt[f, k] > 0.0:
+                continue
             x, z, pitch = motion._foot_pose(model, d, name)
             ankle, th = feet[f][0][k], feet[f][1][k]
-            err = max(err, abs(x - ankle[0]), abs(z - ankle[1]), abs(pitch - th))
-    assert err < 1e-9
+            err, n = max(err, abs(x - ankle[0]), abs(z - ankle[1]), abs(pitch - th)), n + 1
+    assert n > len(t) // 7 and err < 1e-9
     corners = motion.sole_corners_along(model, q[::7])[..., 2]  # (k, 2, 4)
     assert corners.min() > -1e-9
     flat = np.stack([np.abs(feet[f][1][::7]) < 1e-12 for f in range(2)], axis=1)  # pitch exactly 0: foot flat
