@@ -54,7 +54,8 @@ from exo_mj.balance import GRAVITY, _inertia_yy
 FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
 PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
 PREVIEW_S = 1.6  # s, the reference planned past the walk's end (Kajita et al. 2003's preview: 1.6 s)
-SWING_TABLE = (0.3, 0.7)  # fractions of the swing between which the swing leg is the gait table's (D)
+SWING_TABLE = (0.5, 0.75)  # fractions of the swing between which the swing leg is the gait table's (D)
+LIFT = (0.4, 0.7)  # fractions of the swing: the swing ankle's lift complete / starting to fall (D)
 ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
 Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
 
@@ -225,10 +226,10 @@ def leg_ik(hip, ankle, foot_pitch, pelvis_pitch, l1, l2):
 
 
 def swing_lift(ph, lift):
-    """The swing ankle's lift (m) at leg phases ph: ``lift`` from 20 % of the swing to 70 %, rising and falling by
-    the smoothstep, 0 at toe-off and landing."""
+    """The swing ankle's lift (m) at leg phases ph: ``lift`` from LIFT[0] of the swing to LIFT[1], rising and
+    falling by the smoothstep, 0 at toe-off and landing."""
     s = np.clip((ph - TOE_OFF) / (1.0 - TOE_OFF), 0.0, 1.0)
-    return lift * _smoothstep(s / 0.2) * (1.0 - _smoothstep((s - 0.7) / 0.3))
+    return lift * _smoothstep(s / LIFT[0]) * (1.0 - _smoothstep((s - LIFT[1]) / (1.0 - LIFT[1])))
 
 
 def pelvis_height(c, bound, harmonics=1):
@@ -300,6 +301,38 @@ class _Walker:
             out.append(np.where(s < lo, _smoothstep(s / lo), 1.0 - _smoothstep((s - hi) / (1.0 - hi))))
         return np.array(out)
 
+    def _knee_at_heel_off(self, t, c, px, pz, toe_x):
+        """The knee (k,) of each sample's cycle at its heel-off (the flat foot's, from the pelvis then: px, pz
+        interpolated at that instant; the first sample's where the heel-off was before the walk's start)."""
+        g = self.geo
+        t_ho = np.interp(np.floor(c) + self.prm.heel_off, c, t)
+        hip = np.stack([np.interp(t_ho, t, px), np.interp(t_ho, t, pz)], axis=1)
+        hip += motion._rot(np.full(len(t), self.prm.pitch), g.hip)
+        toe = np.stack([toe_x, np.zeros_like(toe_x)], axis=1)
+        return leg_ik(hip, toe - g.toe, np.zeros_like(toe_x), np.full(len(t), self.prm.pitch), g.l1, g.l2)[0][1]
+
+    def _toe_rocker(self, hip, toe_x, ph, pitch, knee0):
+        """Leg angles (3, k) and knee cosines (k,) with the toe pinned at (toe_x, 0) (k,) and the knee flexing from
+        knee0 (k,), its value at ``heel_off``, as the gait table's does (leg phases ph (k,)): the ankle where the
+        circle of the toe corner's radius about the toe meets the circle of the leg's length about the hip (the
+        branch of the flat foot), the foot's pitch from it."""
+        g, sp = self.geo, motion.gait_splines()
+        toe = np.stack([toe_x, np.zeros_like(toe_x)], axis=1)
+        knee = knee0 + sp["knee"](ph) - sp["knee"](self.prm.heel_off)
+        r = np.sqrt(g.l1**2 + g.l2**2 + 2 * g.l1 * g.l2 * np.cos(knee))
+        rho = float(np.hypot(*g.toe))
+        d = hip - toe
+        dist = np.hypot(d[:, 0], d[:, 1])
+        a = (rho * rho - r * r + dist * dist) / (2 * dist)
+        h = np.sqrt(np.maximum(rho * rho - a * a, 0.0))
+        u = d / dist[:, None]
+        perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        side = np.sign(u[:, 0] * (-g.toe[1]) - u[:, 1] * (-g.toe[0]))  # the flat ankle's side of the toe-hip line
+        ankle = toe + a[:, None] * u + (side * h)[:, None] * perp
+        tv = toe - ankle
+        th = math.atan2(g.toe[1], g.toe[0]) - np.arctan2(tv[:, 1], tv[:, 0])
+        return leg_ik(hip, ankle, th, pitch, g.l1, g.l2)
+
     def posture(self, t, px, pz, feet):
         """qpos (k, nq) at times t with the pelvis origin at (px, pz) (world) and the feet ``feet`` (the swing legs
         blended toward the gait table's by :meth:`swing_weight`, the ankle lifted by :func:`swing_lift`); the knees'
@@ -311,20 +344,33 @@ class _Walker:
         ax, az, ap = self.root
         q[:, ax], q[:, az], q[:, ap] = px, pz - self.geo.pelvis_z0, self.prm.pitch
         hip = np.stack([px, pz], axis=1) + motion._rot(q[:, ap], self.geo.hip)
-        cosk = []
-        sp, wt = motion.gait_splines(), self.swing_weight(t)
-        g = self.geo
+        cosk, sp, g, ho = [], motion.gait_splines(), self.geo, self.prm.heel_off
+        table = lambda ph: np.array([sp[j](ph) for j in ("hip", "knee", "ankle")])  # noqa: E731
         for leg, (side, (ank, th), c) in enumerate(zip(("left", "right"), feet, self.cycles(t))):
             ang, ck = leg_ik(hip, ank, th, q[:, ap], g.l1, g.l2)
-            sw = wt[leg] > 0.0
-            if sw.any():  # mid-swing: the gait table's swing leg, its ankle lifted by lift(s) (inverse kinematics)
-                ph = c[sw] % 1.0
-                a = ang[:, sw] + wt[leg][sw] * (np.array([sp[j](ph) for j in ("hip", "knee", "ankle")]) - ang[:, sw])
+            ph = c % 1.0
+            toe_x = self.x0 - leg * self.step + 2.0 * self.step * np.floor(c) + g.foot_len
+            roll = (ph >= ho) & (ph < TOE_OFF)
+            knee0 = self._knee_at_heel_off(t, c, px, pz, toe_x)
+            if roll.any():  # the toe rocker: the toe pinned, the knee flexing as the table's (foot pitch free)
+                ang[:, roll], ck[roll] = self._toe_rocker(hip[roll], toe_x[roll], ph[roll], q[roll, ap], knee0[roll])
+            sw = ph >= TOE_OFF
+            if sw.any():  # the swing: the table's leg plus the toe-off's departure fading out, landing by the plan
+                s = (ph[sw] - TOE_OFF) / (1.0 - TOE_OFF)
+                t_to = np.interp(np.floor(c[sw]) + TOE_OFF, c, t, left=np.nan)
+                h_to = np.stack([np.interp(t_to, t, px), np.interp(t_to, t, pz)], axis=1)
+                h_to += motion._rot(np.full(len(t_to), self.prm.pitch), g.hip)
+                a_to = self._toe_rocker(h_to, toe_x[sw], np.full(len(t_to), TOE_OFF),
+                                        np.full(len(t_to), self.prm.pitch), knee0[sw])[0]
+                dep = np.nan_to_num(a_to - table(np.full(len(t_to), TOE_OFF)))  # none before the walk's start
+                lo, hi = SWING_TABLE
+                a = table(ph[sw]) + dep * (1.0 - _smoothstep(s / lo))
+                a += _smoothstep((s - hi) / (1.0 - hi)) * (ang[:, sw] - a)
                 a1 = q[sw, ap] - a[0]
                 a2 = a1 + a[1]
                 fk = hip[sw] - np.stack([g.l1 * np.sin(a1) + g.l2 * np.sin(a2), g.l1 * np.cos(a1) + g.l2 * np.cos(a2)],
                                         axis=1)
-                fk[:, 1] += swing_lift(ph, self.prm.swing_lift)
+                fk[:, 1] += swing_lift(ph[sw], self.prm.swing_lift)
                 ang[:, sw], ck[sw] = leg_ik(hip[sw], fk, a2 - a[2], q[sw, ap], g.l1, g.l2)
             for j, a in zip(("hip", "knee", "ankle"), ang):
                 q[:, self.adr[side, j]] = a
