@@ -300,9 +300,11 @@ class _View:
     def __init__(self, model, width, height):
         self.gl = mujoco.GLContext(width, height)
         self.gl.make_current()
-        from OpenGL import GL  # PyOpenGL (MuJoCo's EGL and OSMesa back-ends use it); only once a context exists
+        # glFlush from the GL library of PyOpenGL's platform, already loaded by MuJoCo's EGL / OSMesa back-end (the
+        # raw entry point: importing OpenGL.GL's wrappers takes 0.3-1.5 s)
+        from OpenGL import platform as gl_platform
 
-        self._flush = GL.glFlush
+        self._flush = gl_platform.PLATFORM.GL.glFlush
         self.context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
         self.scene = mujoco.MjvScene(model, maxgeom=10000)  # mujoco.Renderer's default
