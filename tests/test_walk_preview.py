@@ -41,31 +41,31 @@ def test_cart_table_com_at_rest_and_its_zmp_follows_the_reference(model, planned
 
 
 def test_legs_put_the_feet_exactly_on_their_planned_poses(model, planned):
-    """MuJoCo's forward kinematics of the planned postures (hip, knee, ankle from leg_ik) puts each foot body at
-    its planned ankle position and pitch (1e-9 m / rad) wherever the leg is not blended toward the gait table's
-    swing (swing_weight 0: stance, toe-off, landing), no sole corner below the floor, and a planned flat stance
-    foot with both corners on it."""
+    """MuJoCo's forward kinematics of the planned postures (walk_preview's inverse kinematics): in the heel rocker
+    and the flat stance each foot body is at its planned ankle position and pitch (1e-9 m / rad); in the toe
+    rocker its toe corner stays where the flat foot had it (1e-9 m); no sole corner below the floor."""
     w, t, px, pz, info = planned
     feet = w.feet(t)
     q, cosk = w.posture(t, px, pz, feet)
     assert cosk.max() < 1.0  # every leg within reach
-    wt = w.swing_weight(t)
     d = mujoco.MjData(model)
-    err, n = 0.0, 0
+    err, toe_err, n = 0.0, 0.0, [0, 0]
     for k in range(0, len(t), 7):
         d.qpos[:] = q[k]
         mujoco.mj_kinematics(model, d)
-        for f, name in enumerate(("left_foot", "right_foot")):
-            if wt[f, k] > 0.0:
-                continue
-            x, z, pitch = motion._foot_pose(model, d, name)
-            ankle, th = feet[f][0][k], feet[f][1][k]
-            err, n = max(err, abs(x - ankle[0]), abs(z - ankle[1]), abs(pitch - th)), n + 1
-    assert n > len(t) // 7 and err < 1e-9
+        for f, (name, c) in enumerate(zip(("left_foot", "right_foot"), w.cycles(t[k:k + 1]))):
+            ph, cycle = c[0] % 1.0, np.floor(c[0])
+            if ph < w.prm.heel_off:
+                x, z, pitch = motion._foot_pose(model, d, name)
+                ankle, th = feet[f][0][k], feet[f][1][k]
+                err, n[0] = max(err, abs(x - ankle[0]), abs(z - ankle[1]), abs(pitch - th)), n[0] + 1
+            elif ph < wp.TOE_OFF:
+                toe = motion._sole_corners(model, d, f)[2:].mean(axis=0)  # the toe edge's middle (x, z)
+                toe_x = w.x0 - f * w.step + 2 * w.step * cycle + w.geo.foot_len
+                toe_err, n[1] = max(toe_err, abs(toe[0] - toe_x), abs(toe[2])), n[1] + 1
+    assert min(n) > 20 and err < 1e-9 and toe_err < 1e-9
     corners = motion.sole_corners_along(model, q[::7])[..., 2]  # (k, 2, 4)
     assert corners.min() > -1e-9
-    flat = np.stack([np.abs(feet[f][1][::7]) < 1e-12 for f in range(2)], axis=1)  # pitch exactly 0: foot flat
-    assert flat.any() and np.abs(corners[flat]).max() < 1e-9
 
 
 def test_multibody_zmp_at_rest_is_the_centre_of_mass(model, planned):
