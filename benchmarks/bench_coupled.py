@@ -8,7 +8,9 @@
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep (Python loop over
   ``mj_step``, as a user of the bindings writes it) and the same loop compiled (``mj_step`` called from numba).
 Prints the median real-time factors of --repeats alternating runs and their ratios (and every run), for the
-stand-up and (under "walk") two strides of the walk; --json prints one JSON object. --profile adds where one body
+stand-up and (under "walk") two strides of the walk, by the wall clock (the real-time factors) and, as the steadier
+figure on a shared VM, by the CPU clock of the same runs' time loops (``*_cpu``: the hypervisor's steal left out);
+--json prints one JSON object. --profile adds where one body
 step's time goes in the compiled loop, each part timed alone in compiled loops at the same state. --cold adds a
 stand-up in a fresh process with an empty numba cache (compile time, then the real-time factor of its loop).
 Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--cold] [--repeats N] [--no-walk]
@@ -33,6 +35,7 @@ from exo_mj import fast_loop as fl  # noqa: E402
 from exo_mj import mjc  # noqa: E402
 
 from exo_mj import body, motion  # noqa: E402
+from exo_mj.modes import body_runs  # noqa: E402
 from exo_mj.modes.body_runs import build_body_simulation, simulate_body  # noqa: E402
 from exo_mj import scenario as scn  # noqa: E402
 
@@ -44,10 +47,32 @@ _mj_checkAcc = mjc.external("mj_checkAcc")
 _mj_implicit = mjc.external("mj_implicit")
 
 
+_LOOP_CPU = [0.0]
+
+
+def _cpu_timed(run):
+    """run (body_runs._run_fast / _run_python) with the CPU time of this thread over it kept in _LOOP_CPU."""
+    def timed(*args, **kwargs):
+        c0 = time.thread_time()
+        try:
+            return run(*args, **kwargs)
+        finally:
+            _LOOP_CPU[0] = time.thread_time() - c0
+    return timed
+
+
+# the time loops of simulate_body, timed by the CPU clock too: on this shared VM the wall clock of a run also holds
+# the time the hypervisor gives other guests (steal), which the thread's CPU time leaves out
+body_runs._run_fast = _cpu_timed(body_runs._run_fast)
+body_runs._run_python = _cpu_timed(body_runs._run_python)
+
+
 def coupled(sc, stepping="auto"):
+    """(real-time factor by the wall clock of the time loop, info); info["loop_cpu_time_s"]: its CPU time."""
     rec, hs, info, err = simulate_body(sc, stepping=stepping)
     assert err is None, err
     assert stepping != "auto" or info["stepping"] == "fast", info.get("stepping_reason")
+    info["loop_cpu_time_s"] = _LOOP_CPU[0]
     return sc.duration / info["loop_wall_time_s"], info
 
 
@@ -58,7 +83,9 @@ def _mj_steps(m, d, n, ctrl, lengths):
         _mj_step(m, d)
 
 
-def mujoco_only(sc, compiled=False):
+def mujoco_only(sc, compiled=False, cpu=None):
+    """Real-time factor of MuJoCo alone by the wall clock; with a list ``cpu``, the one by the CPU clock is
+    appended to it."""
     spec = body.load_spec(scn.resolve_path(sc.body.model), payload_kg=sc.body.payload,
                           heel_support_m=sc.body.heel_support)
     for act in spec.actuators:
@@ -75,14 +102,17 @@ def mujoco_only(sc, compiled=False):
     if compiled:
         lengths = np.ascontiguousarray(ref.lengths)
         _mj_steps(model._address, data._address, 0, data.ctrl, lengths)  # compile
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         _mj_steps(model._address, data._address, n, data.ctrl, lengths)
-        return T / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    for k in range(n):
-        data.ctrl[:] = ref.lengths[k + 1]
-        mujoco.mj_step(model, data)
-    return T / (time.perf_counter() - t0)
+    else:
+        c0, t0 = time.thread_time(), time.perf_counter()
+        for k in range(n):
+            data.ctrl[:] = ref.lengths[k + 1]
+            mujoco.mj_step(model, data)
+    wall, c = time.perf_counter() - t0, time.thread_time() - c0
+    if cpu is not None:
+        cpu.append(T / c)
+    return T / wall
 
 
 @njit(cache=False)
@@ -214,15 +244,22 @@ def measure(sc, repeats):
     path, MuJoCo only compiled) of the scenario ``sc``, after one warm-up round (numba cache, MuJoCo), and every
     run. The ratios are per round, then the median."""
     coupled(sc), coupled(sc, "python"), mujoco_only(sc, compiled=True)
-    rounds = []
+    rounds, cpu = [], []
     for _ in range(repeats):  # alternate, so the VM's load drifts hit all alike
         rtf, info = coupled(sc)
-        rtf_mj = mujoco_only(sc)
+        cpu_mj = []
+        rtf_mj = mujoco_only(sc, cpu=cpu_mj)
+        cpu.append((sc.duration / info["loop_cpu_time_s"], cpu_mj[0]))
         rtf_py, _ = coupled(sc, "python")
         rounds.append((rtf, rtf_mj, rtf_py, mujoco_only(sc, compiled=True)))
     med = [statistics.median(r[i] for r in rounds) for i in range(4)]
     return {"realtime_factor": med[0], "mujoco_only_realtime_factor": med[1],
             "ratio_to_mujoco_only": statistics.median(r[0] / r[1] for r in rounds),
+            # the same pairs by the CPU clock (time loop of the coupled run, MuJoCo's loop): the steadier figure
+            "realtime_factor_cpu": statistics.median(c[0] for c in cpu),
+            "mujoco_only_realtime_factor_cpu": statistics.median(c[1] for c in cpu),
+            "ratio_to_mujoco_only_cpu": statistics.median(c[0] / c[1] for c in cpu),
+            "ratio_per_pair_cpu": [c[0] / c[1] for c in cpu],
             "python_path_realtime_factor": med[2],
             "speedup_over_python_path": statistics.median(r[0] / r[2] for r in rounds),
             "mujoco_only_compiled_realtime_factor": med[3],

@@ -9,14 +9,18 @@ type inference, so they compile with the caller's flags (``rhs_lanes``'s fastmat
 component's own flags would be ignored) and cost no call.
 
 The lane block (why: SIMD across the drives). The right-hand side runs the drive equations as one loop over the
-drives that the compiler vectorises, 4 drives per AVX2 instruction (most of the work of an evaluation is square
-roots and divisions: 22 and 20 per drive). That needs every quantity of a drive at a fixed distance from the same
-quantity of the next drive, and distances the compiler can see: X is one flat float64 array of rows of W lanes,
-row k of block b starting at X[(b NROW + k) W], drive i in lane i mod W of block i // W. Its rows are the drive
-parameters (row D_* = the column of D), the drive inputs (row R_U + U_*), the drive states (R_Y + I_, PHI, ...),
-the rates (R_F + ...) and the intermediate quantities the outputs and the make-up valves need (R_ZREF ...); the
-lane with flat index j (in row 0) has row k at X[j + W k]. :func:`pack_lanes` writes D and U into their rows (once
-per integrator call: they do not change within one); the unused lanes of the last group of 4 are copies of the
+drives that the compiler vectorises, 4 drives per AVX2 instruction. The divider bounds that loop (square roots and
+divisions share it, ~8-12 cycles per vector each; there were 22 and 19 per drive): the reciprocals of the
+parameters are packed once per call (R_RL ...), the two chamber stiffnesses of a component share one division
+(recip2), and the eight (dp^2 + dp_lam^2)^(-1/4) of the orifice law come from a single-precision estimate refined
+in double (rqroot), which leaves 6 double square roots and 4 divisions per drive. That needs every quantity of a
+drive at a fixed distance from the same quantity of the next drive, and distances the compiler can see: X is one
+flat float64 array of rows of W lanes, row k of block b starting at X[(b NROW + k) W], drive i in lane i mod W
+of block i // W. Its rows are the drive parameters (row D_* = the column of D), the drive inputs (row R_U + U_*),
+the drive states (R_Y + I_, PHI, ...), the rates (R_F + ...), the intermediate quantities the outputs and the
+make-up valves need (R_ZREF ...) and the reciprocals of parameters (R_RL ...); the lane with flat index j (in row
+0) has row k at X[j + W k]. :func:`pack_lanes` writes D, U and the reciprocals into their rows (once per
+integrator call: they do not change within one); the unused lanes of the last group of 4 are copies of the
 block's first drive (computed, never read).
 
 Why the readers: numba counts the references to an array passed into an inlined function and prunes the count only
@@ -33,6 +37,7 @@ Units: SI (A, V, rad, m, m/s, Pa, m^3/s, N, kg, s); pressures gauge.
 
 import math
 
+import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import (
@@ -58,13 +63,20 @@ R_F = R_Y + NDRV  # first row of their rates
 # (m/s^2)
 (R_ZREF, R_VREF, R_LOAD, R_ID, R_FROD, R_QSUP, R_QPILOT, R_PPILOT, R_PCOMPP, R_FP, R_FFR,
  R_QPA, R_QAT, R_QPB, R_QBT, R_QLEAK, R_VA, R_VB, R_AREF) = range(R_F + NDRV, R_F + NDRV + 19)
-NROW = R_AREF + 1
+# reciprocals of the drive parameters the equations divide by (1/L (1/H), 1/tau_c (1/s), 1/l (1/m), 1/J
+# (1/(kg m^2)), 1/m_s (1/kg)), written by pack_lanes once per integrator call. Why: the drive loop is bound by the
+# divider (square roots and divisions share it, ~8-12 cycles per vector each); a product by a packed reciprocal
+# costs a multiply per evaluation instead of a division
+(R_RL, R_RTAUC, R_RLF, R_RJA, R_RMS) = range(R_AREF + 1, R_AREF + 6)
+NROW = R_RMS + 1
 
 
 @njit(cache=True, error_model="numpy")
 def pack_lanes(D, U, X):
-    """Write the drive parameters D (n, ND) and inputs U (n, NU) into their rows of the lane block X; the unused
-    lanes of a block's last group of 4 get the block's first drive."""
+    """Write the drive parameters D (n, ND) and inputs U (n, NU) into their rows of the lane block X, and the
+    reciprocals of the parameters the drive equations divide by (R_RL ... R_RMS; a zero parameter gives an
+    infinity there, as its division did); the unused lanes of a block's last group of 4 get the block's first
+    drive."""
     n = D.shape[0]
     for blk in range((n + W - 1) // W):
         i0 = blk * W
@@ -78,6 +90,11 @@ def pack_lanes(D, U, X):
                 X[j + W * k] = D[i, k]
             for k in range(NU):
                 X[j + W * (R_U + k)] = U[i, k]
+            X[j + W * R_RL] = 1.0 / D[i, D_L]
+            X[j + W * R_RTAUC] = 1.0 / D[i, D_TAUC]
+            X[j + W * R_RLF] = 1.0 / D[i, D_LF]
+            X[j + W * R_RJA] = 1.0 / D[i, D_JA]
+            X[j + W * R_RMS] = 1.0 / D[i, D_MS]
 
 
 # ------------------------------------------------------------------------------------------------ primitives
@@ -86,6 +103,36 @@ def ssqrt(dp, dp_lam):
     """Signed square root, regularised: dp / (dp^2 + dp_lam^2)^(1/4). ~sign(dp) sqrt|dp| for |dp| >> dp_lam,
     linear (laminar) near zero. Units: sqrt(Pa)."""
     return dp / math.sqrt(math.sqrt(dp * dp + dp_lam * dp_lam))
+
+
+@njit(**INLINE)
+def recip2(a, b):
+    """(1/a, 1/b) with one division: 1/(a b) times the other factor. a, b > 0 (volumes, roots of pressures), their
+    product within the float64 range. Why: the drive loop is bound by the divider (module docstring)."""
+    inv = 1.0 / (a * b)
+    return inv * b, inv * a
+
+
+@njit(**INLINE)
+def rqroot(x):
+    """x^(-1/4) for x in [1, 3e38] (float64; x = dp^2 + dp_lam^2 in Pa^2 here, dp_lam >= 1 Pa by the parameter's
+    range, 4e8-1e16 in the runs; beyond 3e38, |dp| > 1.8e19 Pa, NaN: a diverged state, which the integrators'
+    finiteness check reports), to a few ulp:
+    a single-precision estimate 1 / sqrt(sqrt(x)) (relative error ~1e-7), then two Newton steps
+    y <- y (5 - x y^4) / 4 on y^-4 = x in double (each squares the error: 1e-7 -> 2.5e-14 -> 2e-27, below the
+    double rounding of the steps themselves; against x ** -0.25 over [1, 3e38] at most 4.4e-16 relative, as
+    1 / sqrt(sqrt(x)) in double).
+    Why: the drive loop is bound by the divider; two double square roots and a division of 4 lanes take ~30 of
+    its cycles, the single-precision roots on half-width vectors a few (LLVM's rsqrtps estimate where the fastmath
+    flags allow it), the Newton steps none (multiplies): the right-hand side ~8 % cheaper again
+    (benchmarks/README.md, session 6). The estimate's last bits are CPU-model specific (rsqrtps); on one machine
+    the result is the same bit for bit."""
+    xf = np.float32(x)
+    y = np.float64(np.float32(1.0) / np.sqrt(np.sqrt(xf)))
+    y2 = y * y
+    y = y * (1.25 - 0.25 * x * (y2 * y2))
+    y2 = y * y
+    return y * (1.25 - 0.25 * x * (y2 * y2))
 
 
 @njit(**INLINE)
@@ -148,21 +195,21 @@ def servo_amplifier(z, zref, vref, par):
 
 @njit(**INLINE)
 def coil_par(X, j):
-    return X[j + W * D_R], X[j + W * D_CL], X[j + W * D_L], X[j + W * D_TAUC]
+    return X[j + W * D_R], X[j + W * D_CL], X[j + W * R_RL], X[j + W * R_RTAUC]
 
 
 @njit(**INLINE)
 def coil(voltage, i_d, cur, om, par):
-    """Torque-motor coil (2.1)-(2.2): dI/dt (A/s). par: coil_par.
+    """Torque-motor coil (2.1)-(2.2): dI/dt (A/s). par: coil_par (with the reciprocals 1/L, 1/tau_c).
 
     Voltage drive: L dI/dt = U - R I - C_l I dphi/dt with U = R i_d and C_l = L (l_g/delta)^2 (V s/rad per A);
     current drive: a first-order current loop dI/dt = (i_d - I) / tau_c.
     """
-    r, c_l, ind, tau_c = par
+    r, c_l, r_ind, r_tau_c = par  # 1/L, 1/tau_c: the packed reciprocals
     if voltage:
         back_emf = c_l * cur * om  # C_l dphi/dt with C_l = L (l_g/delta)^2 I_y
-        return (r * i_d - r * cur - back_emf) / ind
-    return (i_d - cur) / tau_c
+        return (r * i_d - r * cur - back_emf) * r_ind
+    return (i_d - cur) * r_tau_c
 
 
 @njit(**INLINE)
@@ -185,14 +232,23 @@ def metering_edges(ps, pt, pa, pb, xs, dpl, par):
     dp_at = pa - pt
     dp_pb = ps - pb
     dp_bt = pb - pt
-    r_pa = math.sqrt(dp_pa * dp_pa + dpl * dpl)
-    r_at = math.sqrt(dp_at * dp_at + dpl * dpl)
-    r_pb = math.sqrt(dp_pb * dp_pb + dpl * dpl)
-    r_bt = math.sqrt(dp_bt * dp_bt + dpl * dpl)
-    q_pa = kv * o_pa * dp_pa / math.sqrt(r_pa)
-    q_at = kv * o_pb * dp_at / math.sqrt(r_at)
-    q_pb = kv * o_pb * dp_pb / math.sqrt(r_pb)
-    q_bt = kv * o_pa * dp_bt / math.sqrt(r_bt)
+    # r^(-1/2) = x^(-1/4) with x = dp^2 + dp_lam^2 (rqroot: no double root or division), r = sqrt(x) = x r^-1
+    x_pa = dp_pa * dp_pa + dpl * dpl
+    x_at = dp_at * dp_at + dpl * dpl
+    x_pb = dp_pb * dp_pb + dpl * dpl
+    x_bt = dp_bt * dp_bt + dpl * dpl
+    i_pa = rqroot(x_pa)
+    i_at = rqroot(x_at)
+    i_pb = rqroot(x_pb)
+    i_bt = rqroot(x_bt)
+    r_pa = x_pa * (i_pa * i_pa)
+    r_at = x_at * (i_at * i_at)
+    r_pb = x_pb * (i_pb * i_pb)
+    r_bt = x_bt * (i_bt * i_bt)
+    q_pa = kv * o_pa * dp_pa * i_pa
+    q_at = kv * o_pb * dp_at * i_at
+    q_pb = kv * o_pb * dp_pb * i_pb
+    q_bt = kv * o_pa * dp_bt * i_bt
     return o_pa, o_pb, r_pa, r_at, r_pb, r_bt, q_pa, q_at, q_pb, q_bt
 
 
@@ -223,7 +279,8 @@ def reduced_valve(ps, pt, cur, xs, dpl, par):
 @njit(**INLINE)
 def armature_par(X, j):
     return (X[j + W * D_LF], X[j + W * D_LOC], X[j + W * D_KW], X[j + W * D_ANHD], X[j + W * D_H0],
-            X[j + W * D_KFSTOP], X[j + W * D_KT], X[j + W * D_CARM], X[j + W * D_BA], X[j + W * D_JA])
+            X[j + W * D_KFSTOP], X[j + W * D_KT], X[j + W * D_CARM], X[j + W * D_BA], X[j + W * R_RJA],
+            X[j + W * R_RLF])
 
 
 @njit(**INLINE)
@@ -234,13 +291,13 @@ def armature(cur, phi, om, xs, py1, py2, par):
     jet force P_gd = A_n (p_y1 - p_y2) (N); flapper stops at |h| = h0 (stop torque k_f (|h| - h0) / l). Returns
     (phi'' (rad/s^2), h, h0, P_oc): the nozzle gaps of the pilot stage are h0 -+ h.
     """
-    l_f, l_oc, k_w, a_nhd, h0, k_fstop, k_t, c_arm, b_a, j_a = par
+    l_f, l_oc, k_w, a_nhd, h0, k_fstop, k_t, c_arm, b_a, r_ja, r_lf = par  # 1/J, 1/l: the packed reciprocals
     h = l_f * phi
     p_oc = k_w * (l_oc * phi + xs)  # feedback-rod force (N)
     p_gd = a_nhd * (py1 - py2)  # nozzle jet force (N)
-    m_stop = k_fstop * (h - min(max(h, -h0), h0)) / l_f
+    m_stop = k_fstop * (h - min(max(h, -h0), h0)) * r_lf
     torque = (k_t * cur - c_arm * phi - b_a * om - l_f * p_gd - l_oc * p_oc - m_stop)
-    return torque / j_a, h, h0, p_oc
+    return torque * r_ja, h, h0, p_oc
 
 
 @njit(**INLINE)
@@ -258,14 +315,25 @@ def pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl, par):
     (dp_y1/dt, dp_y2/dt, A_s (m^2), q01, q02, qn1, qn2 (m^3/s), V_1, V_2 (m^3)).
     """
     kap, eps_h, kc, a_s, vc = par
-    q01 = kap * ssqrt(ps - py1, dpl)
-    q02 = kap * ssqrt(ps - py2, dpl)
-    qn1 = kc * spos(h0 - h, eps_h) * ssqrt(py1 - pt, dpl)
-    qn2 = kc * spos(h0 + h, eps_h) * ssqrt(py2 - pt, dpl)
+    # the four ssqrt as dp (dp^2 + dp_lam^2)^(-1/4) (rqroot), the two chamber stiffnesses beta / V with one
+    # division (recip2)
+    d01 = ps - py1
+    d02 = ps - py2
+    d1t = py1 - pt
+    d2t = py2 - pt
+    i01 = rqroot(d01 * d01 + dpl * dpl)
+    i02 = rqroot(d02 * d02 + dpl * dpl)
+    i1t = rqroot(d1t * d1t + dpl * dpl)
+    i2t = rqroot(d2t * d2t + dpl * dpl)
+    q01 = kap * (d01 * i01)
+    q02 = kap * (d02 * i02)
+    qn1 = kc * spos(h0 - h, eps_h) * (d1t * i1t)
+    qn2 = kc * spos(h0 + h, eps_h) * (d2t * i2t)
     v1 = vc + a_s * xs
     v2 = vc - a_s * xs
-    dp1 = floor_rate(py1, beta / v1 * (q01 - qn1 - a_s * vs), pcav)
-    dp2 = floor_rate(py2, beta / v2 * (q02 - qn2 + a_s * vs), pcav)
+    r1, r2 = recip2(v1, v2)
+    dp1 = floor_rate(py1, beta * r1 * (q01 - qn1 - a_s * vs), pcav)
+    dp2 = floor_rate(py2, beta * r2 * (q02 - qn2 + a_s * vs), pcav)
     return dp1, dp2, a_s, q01, q02, qn1, qn2, v1, v2
 
 
@@ -282,7 +350,7 @@ def pilot_power(ps, py1, py2, vs, a_s, q01, q02, qn1, qn2, v1, v2, dp1, dp2, bet
 @njit(**INLINE)
 def spool_par(X, j):
     return (X[j + W * D_KFF], X[j + W * D_XSTOP], X[j + W * D_KSSTOP], X[j + W * D_FCS], X[j + W * D_BS],
-            X[j + W * D_CS], X[j + W * D_MS])
+            X[j + W * D_CS], X[j + W * R_RMS])
 
 
 @njit(**INLINE)
@@ -293,12 +361,12 @@ def spool(xs, vs, py1, py2, a_s, p_oc, o_pa, o_pb, r_pa, r_at, r_pb, r_bt, par):
     (N) with o_bt = o_pa, o_at = o_pb; smoothed Coulomb friction; stops at |x_s| = x_stop (stiffness k_s).
     Returns x_s'' (m/s^2).
     """
-    kff, x_stop, k_sstop, f_cs, b_s, c_s, m_s = par
+    kff, x_stop, k_sstop, f_cs, b_s, c_s, r_ms = par  # 1/m_s: the packed reciprocal
     f_flow = kff * (o_pa * r_pa + o_pa * r_bt - o_pb * r_pb - o_pb * r_at)
     f_stop = k_sstop * (xs - min(max(xs, -x_stop), x_stop))
     f_fric = f_cs * smooth_sign(vs, 1.0e-3)
     f_sp = (a_s * (py1 - py2) - p_oc - b_s * vs - c_s * xs - f_flow - f_fric - f_stop)
-    return f_sp / m_s
+    return f_sp * r_ms
 
 
 @njit(**INLINE)
@@ -349,8 +417,9 @@ def cylinder_chambers(pa, pb, z, v, q_pa, q_at, q_pb, q_bt, beta, pcav, par):
     va = v0a + aa * zc
     vb = v0b + ab * (stroke - zc)
     q_leak = c_leak * (pa - pb)
-    dpa = floor_rate(pa, beta / va * (q_pa - q_at - q_leak - aa * v), pcav)
-    dpb = floor_rate(pb, beta / vb * (q_pb - q_bt + q_leak + ab * v), pcav)
+    ra, rb = recip2(va, vb)  # the two stiffnesses beta / V with one division
+    dpa = floor_rate(pa, beta * ra * (q_pa - q_at - q_leak - aa * v), pcav)
+    dpb = floor_rate(pb, beta * rb * (q_pb - q_bt + q_leak + ab * v), pcav)
     return dpa, dpb, va, vb, q_leak
 
 

@@ -49,8 +49,10 @@ class Fluid:
                               lo=-1e5, hi=1e6)
     cavitation_pressure: float = _f(-0.95e5, "Pa", "0.05 bar absolute vapour/air-release floor, gauge (D)",
                                     "pressures are floored here; every clamp is counted", lo=-1.0e5, hi=0.0)
-    laminar_pressure: float = _pos(0.2e5, "Pa", "docs/sources.md#orifice-law: sqrt law regularised below 0.2 bar (D)",
-                                   "orifice law turns linear (laminar) below this pressure drop", hi=5e5)
+    # at least 1 Pa: the drive loop's orifice roots (components.rqroot) start from a single-precision estimate of
+    # dp^2 + dp_lam^2, which must stay within its range
+    laminar_pressure: float = _f(0.2e5, "Pa", "docs/sources.md#orifice-law: sqrt law regularised below 0.2 bar (D)",
+                                 "orifice law turns linear (laminar) below this pressure drop", lo=1.0, hi=5e5)
 
 
 @dataclasses.dataclass(frozen=True)
