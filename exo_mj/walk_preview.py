@@ -55,7 +55,7 @@ FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sourc
 PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
 PREVIEW_S = 1.6  # s, the reference planned past the walk's end (Kajita et al. 2003's preview: 1.6 s)
 SWING_TABLE = (0.5, 0.75)  # fractions of the swing between which the swing leg is the gait table's (D)
-LIFT = (0.4, 0.7)  # fractions of the swing: the swing ankle's lift complete / starting to fall (D)
+LIFT = (0.3, 0.7)  # fractions of the swing: the swing ankle's lift complete / starting to fall (D)
 ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
 Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
 
@@ -66,7 +66,8 @@ class PreviewPlan:
 
     step: heel to heel (m; None: the gait table's at its heel strike, :func:`table_step`); landing_pitch: the foot
     pitch at heel strike (rad, < 0 toe up; None: the table's); toe_off_pitch (rad): the foot at toe-off (the zmp
-    plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle); pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
+    plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle); toe_knee: the share of the table's knee flexion the
+    toe rocker follows; pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
     least knee flexion of a leg reaching its foot (rad, sets the pelvis height); zmp_heel / zmp_toe (m): the
     reference ZMP's distance ahead of the heel line at foot flat / from the toe line at the heel strikes;
     swing_lift (m): the swing foot's added lift at mid-swing; harmonics: of the step in the pelvis height; iterations: Kajita's second-stage passes.
@@ -76,6 +77,7 @@ class PreviewPlan:
     landing_pitch: float | None = None
     toe_off_pitch: float = 0.73
     heel_off: float = 0.37
+    toe_knee: float = 0.8
     pitch: float = 0.04
     knee_min: float = 0.10
     zmp_heel: float = 0.05
@@ -311,6 +313,19 @@ class _Walker:
         toe = np.stack([toe_x, np.zeros_like(toe_x)], axis=1)
         return leg_ik(hip, toe - g.toe, np.zeros_like(toe_x), np.full(len(t), self.prm.pitch), g.l1, g.l2)[0][1]
 
+    def _toe_off(self, t, c, px, pz, cycle, toe_x, knee0, d=1e-3):
+        """The toe rocker's leg angles (3, k) at the toe-off of each given cycle (k,) and their rate per unit of
+        gait phase (one-sided difference over d), the pelvis interpolated at those instants (NaN before the
+        walk's start)."""
+        out = []
+        for ph in (TOE_OFF, TOE_OFF - d):
+            t_x = np.interp(cycle + ph, c, t, left=np.nan)
+            hip = np.stack([np.interp(t_x, t, px), np.interp(t_x, t, pz)], axis=1)
+            hip += motion._rot(np.full(len(t_x), self.prm.pitch), self.geo.hip)
+            out.append(self._toe_rocker(hip, toe_x, np.full(len(t_x), ph), np.full(len(t_x), self.prm.pitch),
+                                        knee0)[0])
+        return out[0], (out[0] - out[1]) / d
+
     def _toe_rocker(self, hip, toe_x, ph, pitch, knee0):
         """Leg angles (3, k) and knee cosines (k,) with the toe pinned at (toe_x, 0) (k,) and the knee flexing from
         knee0 (k,), its value at ``heel_off``, as the gait table's does (leg phases ph (k,)): the ankle where the
@@ -318,7 +333,7 @@ class _Walker:
         branch of the flat foot), the foot's pitch from it."""
         g, sp = self.geo, motion.gait_splines()
         toe = np.stack([toe_x, np.zeros_like(toe_x)], axis=1)
-        knee = knee0 + sp["knee"](ph) - sp["knee"](self.prm.heel_off)
+        knee = knee0 + self.prm.toe_knee * (sp["knee"](ph) - sp["knee"](self.prm.heel_off))
         r = np.sqrt(g.l1**2 + g.l2**2 + 2 * g.l1 * g.l2 * np.cos(knee))
         rho = float(np.hypot(*g.toe))
         d = hip - toe
@@ -358,13 +373,12 @@ class _Walker:
             if sw.any():  # the swing: the table's leg plus the toe-off's departure fading out, landing by the plan
                 s = (ph[sw] - TOE_OFF) / (1.0 - TOE_OFF)
                 t_to = np.interp(np.floor(c[sw]) + TOE_OFF, c, t, left=np.nan)
-                h_to = np.stack([np.interp(t_to, t, px), np.interp(t_to, t, pz)], axis=1)
-                h_to += motion._rot(np.full(len(t_to), self.prm.pitch), g.hip)
-                a_to = self._toe_rocker(h_to, toe_x[sw], np.full(len(t_to), TOE_OFF),
-                                        np.full(len(t_to), self.prm.pitch), knee0[sw])[0]
+                a_to, rate = self._toe_off(t, c, px, pz, np.floor(c[sw]), toe_x[sw], knee0[sw])
                 dep = np.nan_to_num(a_to - table(np.full(len(t_to), TOE_OFF)))  # none before the walk's start
+                dep_rate = np.nan_to_num(rate - np.array([sp[j](TOE_OFF, 1) for j in ("hip", "knee", "ankle")])[:, None])
                 lo, hi = SWING_TABLE
-                a = table(ph[sw]) + dep * (1.0 - _smoothstep(s / lo))
+                sig = np.clip(s / lo, 0.0, 1.0)
+                a = table(ph[sw]) + dep * (1.0 - _smoothstep(sig)) + dep_rate * lo * (1.0 - TOE_OFF) * sig * (1 - sig) ** 3
                 a += _smoothstep((s - hi) / (1.0 - hi)) * (ang[:, sw] - a)
                 a1 = q[sw, ap] - a[0]
                 a2 = a1 + a[1]
