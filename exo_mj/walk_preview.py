@@ -7,10 +7,9 @@ path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the
 
 1. **the feet** (:func:`foot_poses`), each a rigid box sole, in its own gait phase phi (heel strike at 0):
    heel rocker 0 <= phi < FOOT_FLAT (pitch beta0 (1 - S(s)), S the quintic smoothstep, the heel pinned on the
-   floor), flat to ``heel_off``, toe rocker to TOE_OFF (pitch theta_to S(s), the toe pinned), swing to the next
-   heel strike 2 steps ahead (the heel's x and z by S, z plus a lift A 16 s^2 (1 - s)^2, the pitch the gait
-   table's foot pitch plus a departure from the toe rocker's end that fades out): every contact starts and ends at
-   rest without acceleration, the swing heel lands at rest;
+   floor), flat to ``heel_off``, toe rocker to TOE_OFF (the toe pinned), swing to the next heel strike 2 steps
+   ahead, landing at rest (the heel's path and pitch by S); the stance and the landing are the plan's, the toe
+   rocker's pitch and the swing in between come from the legs (step 4);
 2. **the reference ZMP** (:func:`reference_zmp`), piecewise linear in the leading foot's phase: ``zmp_toe`` ahead
    of the trailing toe at the heel strike, ``zmp_heel`` ahead of the leading heel at foot flat, on the leading
    toe line from ``heel_off`` (the foot on its toe edge);
@@ -18,11 +17,14 @@ path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the
    cart-table, min sum Qe (p - p_ref)^2 + R u^2, p = x - z_c x'' / g, u the jerk, solved over the whole (known)
    reference at once from rest (the causal preview servo of Katayama et al. 1985 that Kajita et al. use spiked
    from rest: docs/balance.md#session-6-zmp-preview-planning); the reference runs PREVIEW_S past the walk's end;
-4. **the pelvis** (:meth:`_Walker.posture`, :func:`pelvis_height`): pitch constant (``pitch``), x so that the
-   whole-body centre of mass (every body, the arms swinging as in exo_mj.motion.walk_angles) is the planned one
-   (fixed point), height the mean and first ``harmonics`` harmonics of the step of the legs' reach bound (each knee
-   flexed at least ``knee_min``) shifted down to lie under it; each leg's hip, knee and ankle from the pelvis and
-   foot pose analytically (:func:`leg_ik`);
+4. **the pelvis and legs** (:meth:`_Walker.posture`, :func:`pelvis_height`): pitch constant (``pitch``), x so that
+   the whole-body centre of mass (every body, the arms swinging as in exo_mj.motion.walk_angles) is the planned
+   one (fixed point), height the mean and first ``harmonics`` harmonics of the step of the legs' reach bound (each
+   knee flexed at least ``knee_min``) shifted down to lie under it; the stance legs from the pelvis and foot pose
+   analytically (:func:`leg_ik`); in the toe rocker the knee flexes from its heel-off value by ``toe_knee`` of the
+   gait table's flexion, the foot's pitch following (:meth:`_Walker._toe_rocker`); the swing leg is the table's plus
+   the toe-off's departure (value and rate) fading out over SWING_TABLE[0] of the swing, blended into the planned
+   landing after SWING_TABLE[1], its ankle lifted by :func:`swing_lift`;
 5. **Kajita's second stage**: the multibody ZMP of that motion (every body's mass and rotational inertia,
    :func:`multibody_zmp`) departs from the cart-table's by d; the centre of mass is planned again for p_ref - d and
    steps 4-5 repeat ``iterations`` times.
@@ -32,8 +34,9 @@ interpolated from PLAN_DT by cubic splines, the feet and the inverse kinematics 
 rest at ``start_phase`` (left mid-stance: the right foot in the air, the centre of mass over the left sole) and
 speeds up over ``start_ramp`` (exo_mj.motion.gait_time). Under a second of CPU.
 
-Status (docs/balance.md#session-6-zmp-preview-planning): with the default choices the hips and ankles leave their
-joint ranges, so a walk with this plan stops at the reference check; an option, not the default.
+Status (docs/balance.md#session-6-zmp-preview-planning): an option, not the default: the walk holds its targets but
+the tracking max, and the world spring, switched back on, pulls more than with the zmp plan (in the heel-off the
+ankle cylinder cannot hold the centre of pressure on the toe).
 
 Units: SI (m, rad, s); x forward, z up, pitch about +y (positive: toe / trunk down-forward).
 """
@@ -64,13 +67,16 @@ Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^
 class PreviewPlan:
     """Choices of the preview plan (D unless said: docs/balance.md#session-6-zmp-preview-planning).
 
-    step: heel to heel (m; None: the gait table's at its heel strike, :func:`table_step`); landing_pitch: the foot
-    pitch at heel strike (rad, < 0 toe up; None: the table's); toe_off_pitch (rad): the foot at toe-off (the zmp
-    plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle); toe_knee: the share of the table's knee flexion the
-    toe rocker follows; pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
+    step: heel to heel (m; 0.55: the table's own, :func:`table_step` with None, 0.614 m, takes the hips past their
+    extension range at toe-off); landing_pitch: the foot pitch at heel strike (rad, < 0 toe up; None: the table's);
+    toe_off_pitch (rad): the planned foot at toe-off, for the pelvis height's reach bound and the swing's planned
+    path (the zmp plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle;
+    37 %: the latest that keeps the stance ankle inside its dorsiflexion range); toe_knee: the share of the table's
+    knee flexion the toe rocker follows; pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
     least knee flexion of a leg reaching its foot (rad, sets the pelvis height); zmp_heel / zmp_toe (m): the
     reference ZMP's distance ahead of the heel line at foot flat / from the toe line at the heel strikes;
-    swing_lift (m): the swing foot's added lift at mid-swing; harmonics: of the step in the pelvis height; iterations: Kajita's second-stage passes.
+    swing_lift (m): the swing ankle's lift in mid-swing; harmonics: of the step in the pelvis height; iterations:
+    Kajita's second-stage passes.
     """
 
     step: float | None = 0.55
@@ -114,7 +120,7 @@ def _smoothstep(s):
     return s**3 * (10.0 + s * (6.0 * s - 15.0))
 
 
-def foot_poses(c, x0, step, geo, beta0, theta_to, lift, heel_off=0.5, pitch=0.04):
+def foot_poses(c, x0, step, geo, beta0, theta_to, heel_off=0.5, pitch=0.04):
     """World ankle position (k, 2) and foot pitch (k,) of one foot at its own gait cycles c (k,) (cycle n + phase
     phi; heel strike of cycle n with the heel at x0 + 2 n step, the floor at z = 0); see the module docstring."""
     n = np.floor(c)
@@ -153,8 +159,8 @@ def foot_poses(c, x0, step, geo, beta0, theta_to, lift, heel_off=0.5, pitch=0.04
 def reference_zmp(c_left, x0, step, geo, zmp_heel, zmp_toe, heel_off=0.5):
     """Reference ZMP x (k,) at the left leg's gait cycles c_left (k,): per half cycle (the leading foot's heel at
     x0 + h step, h = floor(2 c_left)) piecewise linear in its phase: trailing toe + zmp_toe at 0 (that foot then
-    rolls on its toe), leading heel + zmp_heel at FOOT_FLAT, the leading toe line from ``heel_off`` to 0.5 (the foot rolls on its toe there): a jump of
-    2 zmp_toe at each heel strike, which the centre-of-mass plan smooths."""
+    rolls on its toe), leading heel + zmp_heel at FOOT_FLAT, the leading toe line from ``heel_off`` to 0.5 (the
+    foot rolls on its toe there): a jump of 2 zmp_toe at each heel strike, which the centre-of-mass plan smooths."""
     h = np.floor(2.0 * c_left)
     psi = (2.0 * c_left - h) / 2.0
     heel = x0 + h * step
@@ -272,7 +278,7 @@ class _Walker:
         """[(ankle (k, 2), foot pitch (k,)) left, right] at times t."""
         prm, geo = self.prm, self.geo
         cl, cr = self.cycles(t)
-        args = (self.step, geo, self.beta0, prm.toe_off_pitch, prm.swing_lift, prm.heel_off, prm.pitch)
+        args = (self.step, geo, self.beta0, prm.toe_off_pitch, prm.heel_off, prm.pitch)
         return [foot_poses(cl, self.x0, *args), foot_poses(cr, self.x0 - self.step, *args)]
 
     def zmp_ref(self, t):
@@ -291,17 +297,6 @@ class _Walker:
         zs = [ank[:, 1] + np.sqrt(np.maximum(r * r - (ank[:, 0] - px - hip[0]) ** 2, 0.0)) - hip[1]
               for ank, _ in feet]
         return np.minimum(*zs)
-
-    def swing_weight(self, t):
-        """(2, k) weight of the gait table's joint angles in each leg [left, right] at times t: 0 in stance, rising
-        by the smoothstep from toe-off to SWING_TABLE[0] of the swing, 1 to SWING_TABLE[1], back to 0 at the
-        landing (the planned, inverse-kinematics leg at both ends: the toe leaves and the heel lands at rest)."""
-        lo, hi = SWING_TABLE
-        out = []
-        for c in self.cycles(t):
-            s = np.clip(((c % 1.0) - TOE_OFF) / (1.0 - TOE_OFF), 0.0, 1.0)
-            out.append(np.where(s < lo, _smoothstep(s / lo), 1.0 - _smoothstep((s - hi) / (1.0 - hi))))
-        return np.array(out)
 
     def _knee_at_heel_off(self, t, c, px, pz, toe_x):
         """The knee (k,) of each sample's cycle at its heel-off (the flat foot's, from the pelvis then: px, pz
@@ -350,8 +345,8 @@ class _Walker:
 
     def posture(self, t, px, pz, feet):
         """qpos (k, nq) at times t with the pelvis origin at (px, pz) (world) and the feet ``feet`` (the swing legs
-        blended toward the gait table's by :meth:`swing_weight`, the ankle lifted by :func:`swing_lift`); the knees'
-        cosines before clipping (2, k)."""
+        the gait table's plus the toe-off's departure, the ankle lifted by :func:`swing_lift`; module docstring);
+        the knees' cosines before clipping (2, k)."""
         cl = self.cycles(t)[0]
         zero = lambda ph: np.zeros_like(ph)  # noqa: E731
         q = motion.walk_angles(self.model, cl % 1.0, lambda ph: np.full_like(ph, self.prm.pitch), zero,
@@ -368,17 +363,19 @@ class _Walker:
             roll = (ph >= ho) & (ph < TOE_OFF)
             knee0 = self._knee_at_heel_off(t, c, px, pz, toe_x)
             if roll.any():  # the toe rocker: the toe pinned, the knee flexing as the table's (foot pitch free)
-                ang[:, roll], ck[roll] = self._toe_rocker(hip[roll], toe_x[roll], ph[roll], q[roll, ap], knee0[roll])
+                ang[:, roll], ck[roll] = self._toe_rocker(hip[roll], toe_x[roll], ph[roll], q[roll, ap],
+                                                          knee0[roll])
             sw = ph >= TOE_OFF
             if sw.any():  # the swing: the table's leg plus the toe-off's departure fading out, landing by the plan
                 s = (ph[sw] - TOE_OFF) / (1.0 - TOE_OFF)
-                t_to = np.interp(np.floor(c[sw]) + TOE_OFF, c, t, left=np.nan)
                 a_to, rate = self._toe_off(t, c, px, pz, np.floor(c[sw]), toe_x[sw], knee0[sw])
-                dep = np.nan_to_num(a_to - table(np.full(len(t_to), TOE_OFF)))  # none before the walk's start
-                dep_rate = np.nan_to_num(rate - np.array([sp[j](TOE_OFF, 1) for j in ("hip", "knee", "ankle")])[:, None])
+                dep = np.nan_to_num(a_to - table(np.full(int(sw.sum()), TOE_OFF)))  # none before the walk's start
+                table_rate = np.array([sp[j](TOE_OFF, 1) for j in ("hip", "knee", "ankle")])[:, None]
+                dep_rate = np.nan_to_num(rate - table_rate)  # per unit of gait phase
                 lo, hi = SWING_TABLE
                 sig = np.clip(s / lo, 0.0, 1.0)
-                a = table(ph[sw]) + dep * (1.0 - _smoothstep(sig)) + dep_rate * lo * (1.0 - TOE_OFF) * sig * (1 - sig) ** 3
+                fade = dep * (1.0 - _smoothstep(sig)) + dep_rate * lo * (1.0 - TOE_OFF) * sig * (1 - sig) ** 3
+                a = table(ph[sw]) + fade
                 a += _smoothstep((s - hi) / (1.0 - hi)) * (ang[:, sw] - a)
                 a1 = q[sw, ap] - a[0]
                 a2 = a1 + a[1]
