@@ -1,8 +1,8 @@
 """The products of a finished run's bundle, the PNG plots and the video, drawn at the same time.
 
-The plots (matplotlib, one thread, ~5 s of CPU for a body run) are drawn in a second process while this one renders
-the video: the video's own thread waits for the rasteriser (llvmpipe) for part of every frame, so the two together
-take less wall time than one after the other (benchmarks/README.md, "Video and demo (session 6)"). Each file is
+The plots (matplotlib, one thread, ~5 s of CPU for a body run) are drawn in a second process (a fresh interpreter)
+while this one renders the video: the video's own thread waits for the rasteriser (llvmpipe) for part of every
+frame, so the two together take less wall time than one after the other (benchmarks/README.md, "Video and demo (session 6)"). Each file is
 written atomically by its own writer (exo_mj.atomic) and is the same, bit for bit, as when drawn one after the
 other. A failure of one does not stop the other: its files are complete before the first error is raised.
 
@@ -12,7 +12,11 @@ its siblings already use the cores.
 
 from __future__ import annotations
 
+import json
 import multiprocessing
+import os
+import subprocess
+import sys
 import traceback
 from pathlib import Path
 
@@ -41,21 +45,17 @@ def write_products(run_dir, plots=True, video=None, progress=None):
         if video is not None:
             _render(run_dir, video, progress)
         return
-    ctx = multiprocessing.get_context("spawn")  # not fork: the child must not share this process's MuJoCo/GL state
-    receive, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_plots_child, args=(str(run_dir), send), name="exo_mj plots", daemon=True)
-    child.start()
-    send.close()  # the child's end: recv() sees EOF if the child dies without a word
+    child = _start_plots(run_dir)
     try:
         _render(run_dir, video, progress)
     except KeyboardInterrupt:
-        child.terminate()
-        child.join()
+        child.kill()
+        child.wait()
         raise
     except BaseException:
-        _plots_result(receive, child)  # the plots still complete; the video's error comes first
+        _plots_result(child)  # the plots still complete; the video's error comes first
         raise
-    error = _plots_result(receive, child)
+    error = _plots_result(child)
     if error is not None:
         raise error
 
@@ -66,8 +66,17 @@ def _render(run_dir, video, progress):
     render.render_run(run_dir, progress=progress, **video)
 
 
-def _plots_child(run_dir, send):
-    """The plots process: draws them and sends None, or a description of the error."""
+def _start_plots(run_dir):
+    """The plots process: a fresh interpreter (not multiprocessing: its spawned child would run the caller's main
+    script again when that script has no ``if __name__ == "__main__"`` guard), on this process's import path; its
+    warnings go to this process's stderr, its result (one JSON line) to a pipe."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    code = "from exo_mj.products import _plots_main; _plots_main()"
+    return subprocess.Popen([sys.executable, "-c", code, str(run_dir)], env=env, stdout=subprocess.PIPE)
+
+
+def _plots_main():
+    """Entry point of the plots process (``sys.argv[1]``: the bundle): draws them and prints null or the error."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
@@ -75,23 +84,22 @@ def _plots_child(run_dir, send):
     try:
         from exo_mj.plots import make_plots
 
-        make_plots(run_dir)
+        make_plots(sys.argv[1])
     except InputError as exc:
-        message = ("input", exc.source, exc.key, exc.message)
+        message = ["input", exc.source, exc.key, exc.message]
     except BaseException as exc:  # noqa: BLE001 - any failure goes to the parent, which raises it
-        message = ("error", f"{type(exc).__name__}: {exc}", traceback.format_exc())
-    send.send(message)
-    send.close()
+        message = ["error", f"{type(exc).__name__}: {exc}", traceback.format_exc()]
+    sys.stdout.write(json.dumps(message) + "\n")
+    sys.stdout.flush()
 
 
-def _plots_result(receive, child):
+def _plots_result(child):
     """Wait for the plots process; None, or the exception to raise for its failure."""
+    out, _ = child.communicate()
     try:
-        message = receive.recv()
-    except EOFError:
-        message = ("error", "the plots process ended without a result", "")
-    child.join()
-    receive.close()
+        message = json.loads(out.decode().strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        message = ["error", f"the plots process ended without a result (exit code {child.returncode})", ""]
     if message is None:
         return None
     if message[0] == "input":
