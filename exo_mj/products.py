@@ -6,8 +6,11 @@ frame, so the two together take less wall time than one after the other (benchma
 written atomically by its own writer (exo_mj.atomic) and is the same, bit for bit, as when drawn one after the
 other. A failure of one does not stop the other: its files are complete before the first error is raised.
 
-A process that was itself started by another (a study's worker, a render worker) draws them one after the other:
-its siblings already use the cores.
+They are drawn one after the other where the second process would only compete for the cores: in a process that
+was itself started by another (a study's worker, a render worker: its siblings use the cores), and while the
+machine has no core to spare (1-minute load average above cores - 1). On the 2-core development VM with two other
+agents' simulations running (load 3.5-5) drawing them together took 0.76-0.84x the wall time of one after the
+other and ~20 % more CPU (the second interpreter's start, contention).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 from exo_mj.errors import InputError
 
 
-def write_products(run_dir, plots=True, video=None, progress=None):
+def write_products(run_dir, plots=True, video=None, progress=None, concurrent=None):
     """Write the plots (``RUN_DIR/plots/*.png``) and the video of a run bundle.
 
     Args:
@@ -32,12 +35,16 @@ def write_products(run_dir, plots=True, video=None, progress=None):
         video: None (no video) or the keyword arguments of :func:`exo_mj.render.render_run` (``out_path``,
             ``camera``, ...) except ``progress``.
         progress: the video's progress callback, or None.
+        concurrent: draw the plots in a second process while the video renders (None: where a core is spare, see
+            the module docstring; the files are the same either way).
 
     Raises:
         InputError, or the first error of either product once both have finished (Ctrl-C stops both at once).
     """
     run_dir = Path(run_dir)
-    if not plots or video is None or multiprocessing.parent_process() is not None:
+    if concurrent is None:
+        concurrent = multiprocessing.parent_process() is None and _spare_core()
+    if not plots or video is None or not concurrent:
         if plots:
             from exo_mj.plots import make_plots
 
@@ -58,6 +65,12 @@ def write_products(run_dir, plots=True, video=None, progress=None):
     error = _plots_result(child)
     if error is not None:
         raise error
+
+
+def _spare_core():
+    """Whether the 1-minute load average leaves at least one of this process's cores idle."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return os.getloadavg()[0] <= cores - 1
 
 
 def _render(run_dir, video, progress):

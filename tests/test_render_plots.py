@@ -273,7 +273,8 @@ def test_plots_drawn_beside_the_video_give_the_same_files(body_run, rendered, tm
     from exo_mj.products import write_products
 
     run = _bundle_copy(body_run, tmp_path / "run")
-    write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS))
+    write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS),
+                   concurrent=True)
     assert (run / "video.mp4").read_bytes() == rendered[0].read_bytes()
     one_by_one = make_plots(body_run, tmp_path / "one_by_one")
     assert sorted(os.listdir(run / "plots")) == sorted(p.name for p in one_by_one)  # no temporary files either
@@ -289,11 +290,13 @@ def test_a_failing_product_leaves_the_other_complete(body_run, tmp_path):
     run = _bundle_copy(body_run, tmp_path / "a")
     (run / "plots").write_text("not a directory")
     with pytest.raises(InputError, match="plots"):
-        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS))
+        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", width=W, height=H, fps=FPS),
+                       concurrent=True)
     assert len(imageio.mimread(run / "video.mp4")) == FPS
     run = _bundle_copy(body_run, tmp_path / "b")
     with pytest.raises(InputError, match="no camera named nope"):
-        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", camera="nope", width=W, height=H))
+        write_products(run, plots=True, video=dict(out_path=run / "video.mp4", camera="nope", width=W, height=H),
+                       concurrent=True)
     assert len(list((run / "plots").glob("*.png"))) == 9 and not (run / "video.mp4").exists()
     assert not [f for f in run.rglob(".*")]  # no temporary file left by either
 
