@@ -18,6 +18,7 @@ Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--cold
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -143,8 +144,9 @@ def _hydraulics_n(ha, iv, fv, n):
 
 def breakdown(sc, n=2000):
     """Where one body step's time goes in the compiled loop: each part timed alone in a compiled loop of n calls
-    (no Python in between) at the same state 0.5 s into the stand-up (state restored between parts); 'glue' is
-    the whole step (the compiled loop, recording at the record rate) minus the parts. Microseconds per body step."""
+    (no Python in between) at the same state 0.5 s into the stand-up (state restored between parts), the least of
+    5 such timings; 'glue' is the whole step (the compiled loop, recording at the record rate) minus the parts.
+    Microseconds per body step."""
     model, ref, sim = build_body_simulation(sc)
     s = sc.sim
     sim.prepare()
@@ -163,13 +165,18 @@ def breakdown(sc, n=2000):
         mujoco.mj_forward(model, d)
         fast._pull()
 
-    def per_call(fn, calls=n):
+    def per_call(fn, calls=n, repeats=5):
+        """Least time per call of ``repeats`` timings of ``calls`` calls, each from the saved state (the least:
+        what the other guests of this VM add to a timing is never negative)."""
         restore()
         fn(1)
-        restore()
-        t0 = time.perf_counter()
-        fn(calls)
-        return (time.perf_counter() - t0) / calls * 1e6
+        best = math.inf
+        for _ in range(repeats):
+            restore()
+            t0 = time.perf_counter()
+            fn(calls)
+            best = min(best, (time.perf_counter() - t0) / calls * 1e6)
+        return best
 
     f = fast
     out = {"MuJoCo mj_forward": per_call(lambda k: _forward_n(m_, d_, k)),

@@ -11,13 +11,24 @@ right-hand side, the Jacobian refresh, one W-solve) with ``exo_mj`` imported fro
 median of the per-round ratios (this tree / DIR; > 1: this tree is faster). Both wall-clock and CPU (thread) time,
 since on a loaded machine the CPU time of the process is the steadier figure. Each tree compiles once into its own
 subdirectory of the numba cache (the cache is keyed by the kernel sources).
+
+``--inprocess DIR`` compares the two trees inside one process, where the load of a shared machine hits both alike
+within a round: each tree's package is copied under another module name (``exo_this``, ``exo_other``, below the
+numba cache directory, so that the copies' kernels are cached too), and ``--rounds`` rounds time, one tree after the
+other (the order alternating), one stage right-hand side and the hydraulics of one 0.5 ms body step
+(``advance_rosw``, 2 sub-steps, reference without a sine as in the coupled runs), by the CPU clock; the least time
+of each (what the machine's other load adds is never negative) and the median of the per-round ratios.
 Usage: .venv/bin/python benchmarks/bench_hydraulics.py [--json] [--quick] [--against DIR [--rounds N]]
+       [--inprocess DIR [--rounds N]]
 """
 
 import argparse
+import importlib
 import json
 import math
 import os
+import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -148,6 +159,135 @@ def against(other, rounds, substep):
     return out
 
 
+def _package_copy(tree, name):
+    """tree's exo_mj package as the module ``name`` (copied, every 'exo_mj' in its sources renamed) in a folder of
+    its own below the numba cache directory, with the tree's models/ and scenarios/ beside it; that folder goes on
+    sys.path. Returns the package's hydraulics modules (model, rosw, network, equilibrium)."""
+    import numba
+
+    root = os.path.join(numba.config.CACHE_DIR or os.path.expanduser("~/.cache"), "inprocess_ab", name)
+    src = os.path.join(os.path.abspath(tree), "exo_mj")
+    dst = os.path.join(root, name)
+    texts = {}
+    for folder, _, files in os.walk(src):
+        for f in files:
+            if f.endswith(".py"):
+                path = os.path.join(folder, f)
+                with open(path, encoding="utf-8") as fh:
+                    texts[os.path.relpath(path, src)] = re.sub(r"\bexo_mj\b", name, fh.read())
+    for rel, text in texts.items():  # written only where changed: numba's cache index keys on the file's time
+        path = os.path.join(dst, rel)
+        old = None
+        if os.path.exists(path):
+            with open(path, encoding="utf-8") as fh:
+                old = fh.read()
+        if old != text:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text)
+    for sub in ("models", "scenarios"):
+        link = os.path.join(root, sub)
+        if os.path.islink(link):
+            os.remove(link)
+        elif os.path.isdir(link):
+            shutil.rmtree(link)
+        os.symlink(os.path.join(os.path.abspath(tree), sub), link)
+    sys.path.insert(0, root)
+    return [importlib.import_module(f"{name}.hydraulics.{m}") for m in ("model", "rosw", "network", "equilibrium")]
+
+
+def _timing_loops(Mm, Rm):
+    """Compiled loops of n stage right-hand sides and of n body steps (advance_rosw from a saved state) of the
+    package whose model and rosw modules are Mm, Rm."""
+    @njit(cache=False)
+    def rhs_n(n, t, y, G, S, D, U, A, dydt, O, OG, flag):
+        X = np.empty(Mm.lane_block_size(D.shape[0]))
+        Mm.pack_lanes(D, U, X)
+        for _ in range(n):
+            Mm.rhs_lanes(t, y, G, S, D, U, A, dydt, O, OG, flag, X)
+        return dydt[0]
+
+    @njit(cache=False)
+    def step_n(n, t, y0, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ld, lg, cl, Wp, Wd, Jc, tmp):
+        for _ in range(n):
+            y[:] = y0
+            Rm.advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ld, lg, cl, Wp, Wd, Jc, tmp)
+        return y[0]
+    return rhs_n, step_n
+
+
+def inprocess(other, rounds, substep):
+    """This tree against the tree ``other`` in one process (module doc): least CPU us per call and the median of
+    the per-round ratios (> 1: this tree faster), and the largest difference of dydt at the same state (relative
+    to the rate's largest magnitude over the drives)."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cases = {}
+    for tag, tree in (("this", here), ("other", other)):
+        Mm, Rm, Nm, Em = _package_copy(tree, f"exo_{tag}")
+
+        def held(sine):
+            """The bench's system 100 ms into its motion (sine) or holding its start posture (no sine)."""
+            hs = Nm.HydraulicSystem(fidelity="full")
+            hs.set_prescribed_masses([40.0] * 10)
+            strokes = np.array([c.stroke for c in hs.cylinders])
+            z0 = 0.2 * strokes
+            hs.set_closed_loop(bias_current=Em.solve_equilibrium(hs, z0, TABLE3))
+            if sine:
+                hs.set_reference(z0 + 0.3 * strokes, amp=0.3 * strokes, omega=2 * math.pi / 3, phase=-math.pi / 2,
+                                 t0=0.0)
+            else:
+                hs.set_reference(z0, t0=0.0)
+            hs.set_load(TABLE3)
+            for _ in range(100):
+                hs.step_rosw(1e-3, substep)
+            return hs
+
+        hs = held(False)
+        hs.refresh_jacobian(substep)
+        rhs_n, step_n = _timing_loops(Mm, Rm)
+        ra = (hs.t, hs.y.copy(), hs.G, hs.S, hs.D, hs.U, hs.A, np.zeros(hs.nstate), hs.O, hs.OG)
+        sa = (hs.t, hs.y.copy(), hs.y.copy(), substep, 2, hs.G, hs.S, hs.D, hs.U, hs.A, hs.work, hs.O, hs.OG,
+              hs.avg, hs.avg_g, hs.ledger_d, hs.ledger_g, hs.clamps, hs._winv_pump, hs._winv_drive, hs.jac_supply,
+              hs._tmp)
+        off = Mm.FLAG[Mm.OFF]
+        rhs_n(1, *ra, off)
+        step_n(1, *sa)
+        hm = held(True)
+        cases[tag] = {"rhs": (lambda k, f=rhs_n, a=ra, fl=off: f(k, *a, fl), 5000),
+                      "step": (lambda k, f=step_n, a=sa: f(k, *a), 500), "moving": hm, "model": Mm}
+    # dydt of both trees at this tree's state 100 ms into the bench's motion (away from the held posture, where
+    # rates are differences of far larger flows); the states after 100 ms differ by the two trees' round-off
+    ref = cases["this"]["moving"]
+    dd = {}
+    for tag, c in cases.items():
+        h = c["moving"]
+        d = np.zeros_like(ref.y)
+        c["model"].rhs(ref.t, ref.y, h.G, h.S, h.D, h.U, h.A, d, h.O, h.OG)
+        dd[tag] = d
+    # each rate's difference against the largest magnitude of that rate over the drives (a rate near zero in one
+    # drive would make a plain relative difference meaningless); the pump's against itself
+    npump = Mm.NPUMP
+    scale = np.abs(dd["other"]).copy()
+    drv = scale[npump:].reshape(-1, Mm.NDRV)
+    drv[:] = drv.max(axis=0)
+    rel = np.abs(dd["this"] - dd["other"]) / np.maximum(scale, 1e-300)
+    out = {"this_tree": here, "other_tree": os.path.abspath(other), "rounds": rounds,
+           "dydt_max_diff_of_scale": float(rel.max())}
+    times = {(tag, k): [] for tag in cases for k in ("rhs", "step")}
+    for r in range(rounds):
+        for tag in (("this", "other") if r % 2 else ("other", "this")):
+            for k in ("rhs", "step"):
+                fn, n = cases[tag][k]
+                c0 = time.thread_time()
+                fn(n)
+                times[tag, k].append((time.thread_time() - c0) / n * 1e6)
+    for k, name in (("rhs", "rhs_stage_us_cpu"), ("step", "body_step_hydraulics_us_cpu")):
+        a, b = times["this", k], times["other", k]
+        out[name] = {"this_min": min(a), "other_min": min(b), "speedup_of_min": min(b) / min(a),
+                     "speedup_median_per_round": statistics.median(q / p for p, q in zip(a, b))}
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", action="store_true")
@@ -155,8 +295,12 @@ def main():
     ap.add_argument("--rk4-substep", type=float, default=3.125e-5, help="RK4 sub-step, s")
     ap.add_argument("--quick", action="store_true", help="only the figures --against compares")
     ap.add_argument("--against", metavar="DIR", help="compare with the checkout DIR (alternating processes)")
-    ap.add_argument("--rounds", type=int, default=5, help="--against: pairs of processes")
+    ap.add_argument("--rounds", type=int, default=5, help="--against: pairs of processes; --inprocess: rounds")
+    ap.add_argument("--inprocess", metavar="DIR", help="compare with the checkout DIR inside this process")
     args = ap.parse_args()
+    if args.inprocess:
+        print(json.dumps(inprocess(args.inprocess, args.rounds, args.substep), indent=1))
+        return
     if args.against or args.quick:
         out = against(args.against, args.rounds, args.substep) if args.against else quick(args.substep)
         print(json.dumps(out, indent=1))
