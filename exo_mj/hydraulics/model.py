@@ -1,7 +1,7 @@
 """The hydraulic network's right-hand side, compiled with numba: pump + regulator + N servo valves + N cylinders.
 
 Equations in the paper's numbering (Borovin, Kostyuk, Seet 2004), one compiled function per component in
-:mod:`exo_mj.hydraulics.components`:
+:mod:`exo_mj.hydraulics.components` (the drives) and :mod:`exo_mj.hydraulics.pump_components` (the pump):
     (2.1)-(2.2) coil circuit with back-EMF  U = R i + L di/dt + C_l dphi/dt,  C_l = L (l_g/delta)^2 i
     (2.3) armature/flapper  J phi'' + k phi' + c phi + l P_gd + l_oc P_oc = K_t i
     (2.4) pilot flows through fixed throttles and nozzle curtains f1(h) = h0 - h, f2(h) = h0 + h, with the
@@ -41,11 +41,12 @@ from numba.extending import intrinsic
 from exo_mj.hydraulics.components import (  # noqa: F401 (floor_rate, smooth_sign, spos, ssqrt: re-exported)
     NROW, R_AREF, R_F, R_FFR, R_FP, R_FROD, R_ID, R_LOAD, R_PCOMPP, R_PPILOT, R_QAT, R_QBT, R_QLEAK, R_QPA, R_QPB, R_U,
     R_QPILOT, R_QSUP, R_VA, R_VB, R_VREF, R_Y, R_ZREF, W, amplifier_par, armature, armature_par, chambers_par, coil,
-    coil_par, control_chamber, control_piston, cylinder_chambers, edges_par, external_load, floor_rate, load_par,
-    makeup_par, makeup_valves, metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, port_relief_par,
-    port_relief_valves, reduced_par,
-    reduced_valve, reference, reference_par, regulator_spool, relief_valve, rod_accelerations, rod_forces, rod_par,
-    servo_amplifier, smooth_sign, spool, spool_par, spos, ssqrt, supply_line, swashplate_pump)
+    coil_par, cylinder_chambers, edges_par, external_load, floor_rate, load_par, makeup_par, makeup_valves,
+    metering_edges, pack_lanes, pilot_par, pilot_power, pilot_stage, port_relief_par, port_relief_valves, reduced_par,
+    reduced_valve, reference, reference_par, rod_accelerations, rod_forces, rod_par, servo_amplifier, smooth_sign,
+    spool, spool_par, spos, ssqrt)
+from exo_mj.hydraulics.pump_components import (
+    control_chamber, control_piston, regulator_spool, relief_valve, supply_line, swashplate_pump)
 from exo_mj.hydraulics.layout import *  # noqa: F403 (the layout constants, re-exported)
 from exo_mj.hydraulics.layout import (
     D_AA, D_AB, G_AUY, G_BETA, G_BETALINE, G_COILMODE, G_DPLAM, G_FIDELITY, G_MKUP, G_MR, G_MUY, G_PCAV, G_PRV, G_PT,
