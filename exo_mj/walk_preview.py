@@ -27,16 +27,23 @@ path cannot give, docs/balance.md#where-the-spring-pulls), here the order is the
    landing after SWING_TABLE[1], its ankle lifted by :func:`swing_lift`;
 5. **Kajita's second stage**: the multibody ZMP of that motion (every body's mass and rotational inertia,
    :func:`multibody_zmp`) departs from the cart-table's by d; the centre of mass is planned again for p_ref - d and
-   steps 4-5 repeat ``iterations`` times.
+   steps 4-5 repeat ``iterations`` times;
+6. **the drives' bound** (``ankle_bound``, session 6 later): in single support with the stance foot flat the
+   reference ZMP is clipped to what the stance ankle cylinder can carry (:func:`ankle_zmp_bounds`: the plan's own
+   inverse dynamics, :func:`stance_ankles`, against :func:`ankle_force_limits`); on the toe edge (the heel-off in
+   single support) the rotation about the toe is not driven, so the plan's ZMP is held on the toe line (a ZMP behind
+   it tips the body forward faster than planned, one ahead of it asks the impossible); both by ``bound_weight``
+   times the ZMP error weight where they apply.
 
 The plan is sampled on the body's time grid into a :class:`exo_mj.motion.Reference` (the pelvis x and height
 interpolated from PLAN_DT by cubic splines, the feet and the inverse kinematics at every body step). It starts at
 rest at ``start_phase`` (left mid-stance: the right foot in the air, the centre of mass over the left sole) and
 speeds up over ``start_ramp`` (exo_mj.motion.gait_time). Under a second of CPU.
 
-Status (docs/balance.md#session-6-zmp-preview-planning): an option, not the default: the walk holds its targets but
-the tracking max, and the world spring, switched back on, pulls more than with the zmp plan (in the heel-off the
-ankle cylinder cannot hold the centre of pressure on the toe).
+Status (docs/balance.md#session-6-zmp-preview-planning and "Session 6, later"): an option, not the default: the plan
+keeps its stance ankle inside the cylinder's force and its ZMP on the toe line in the heel-off, but the spring-free
+body rolls on its heel in the flat single support (its centre of pressure behind the plan's), the toe slaps down at
+the heel-off (tracking max 8 mm), and the world spring, switched back on, pulls more than with the zmp plan.
 
 Units: SI (m, rad, s); x forward, z up, pitch about +y (positive: toe / trunk down-forward).
 """
@@ -52,6 +59,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
 from exo_mj import body, motion
+from exo_mj import constants as C
 from exo_mj.balance import GRAVITY, _inertia_yy
 
 FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
@@ -60,6 +68,8 @@ PREVIEW_S = 1.6  # s, the reference planned past the walk's end (Kajita et al. 2
 SWING_TABLE = (0.5, 0.75)  # fractions of the swing between which the swing leg is the gait table's (D)
 LIFT = (0.3, 0.7)  # fractions of the swing: the swing ankle's lift complete / starting to fall (D)
 ON_FLOOR_M = 1e-3  # m, a sole corner this close to the floor counts in the support (MuJoCo's soft contact)
+ANKLE_LOAD_SHARE = 2.0 / 3.0  # load / supply pressure at a valve's maximum power (docs/sources.md#balance-planning)
+ANKLE_MARGIN = 0.85  # share of that force the plan may use: the rest is the feedback's reserve (D)
 Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^6/m^2), as Kajita et al. 2003
 
 
@@ -67,30 +77,36 @@ Q_ERROR, R_JERK = 1.0, 1e-6  # weights of the ZMP error (1/m^2) and the jerk (s^
 class PreviewPlan:
     """Choices of the preview plan (D unless said: docs/balance.md#session-6-zmp-preview-planning).
 
-    step: heel to heel (m; 0.55: the table's own, :func:`table_step` with None, 0.614 m, takes the hips past their
-    extension range at toe-off); landing_pitch: the foot pitch at heel strike (rad, < 0 toe up; None: the table's);
-    toe_off_pitch (rad): the planned foot at toe-off, for the pelvis height's reach bound and the swing's planned
-    path (the zmp plan's trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle;
-    37 %: the latest that keeps the stance ankle inside its dorsiflexion range); toe_knee: the share of the table's
-    knee flexion the toe rocker follows; pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the
-    least knee flexion of a leg reaching its foot (rad, sets the pelvis height); zmp_heel / zmp_toe (m): the
-    reference ZMP's distance ahead of the heel line at foot flat / from the toe line at the heel strikes;
-    swing_lift (m): the swing ankle's lift in mid-swing; harmonics: of the step in the pelvis height; iterations:
-    Kajita's second-stage passes.
+    step: heel to heel (m; 0.50 keeps the stance ankle inside its dorsiflexion range with the toe-line ZMP; the
+    table's own, :func:`table_step` with None, 0.614 m, takes the hips past their extension range at toe-off);
+    landing_pitch: the foot pitch at heel strike (rad, < 0 toe up; None: the table's); toe_off_pitch (rad): the
+    planned foot at toe-off, for the pelvis height's reach bound and the swing's planned path (the zmp plan's
+    trailing foot there, 0.73 rad); heel_off: the toe rocker's start (fraction of the cycle; 36 %: about the latest
+    that keeps the stance ankle inside its dorsiflexion range); toe_knee: the share of the table's knee flexion the
+    toe rocker follows; pitch: the pelvis pitch (rad; the zmp plan's mean, 0.04); knee_min: the least knee flexion
+    of a leg reaching its foot (rad, sets the pelvis height); zmp_heel / zmp_toe (m): the reference ZMP's distance
+    ahead of the heel line at foot flat / from the toe line at the heel strikes; swing_lift (m): the swing ankle's
+    lift in mid-swing; harmonics: of the step in the pelvis height; iterations: Kajita's second-stage passes;
+    ankle_bound: the drives' bound (module docstring, step 6) at supply_pressure (Pa, the walk's 210 bar setting:
+    the plan does not see the run's pressure law), bound_weight its ZMP error weight (relative). Session 6's first
+    version: step 0.55, heel_off 0.37, knee_min 0.10, iterations 3, no bound.
     """
 
-    step: float | None = 0.55
+    step: float | None = 0.50
     landing_pitch: float | None = None
     toe_off_pitch: float = 0.73
-    heel_off: float = 0.37
+    heel_off: float = 0.36
     toe_knee: float = 0.8
     pitch: float = 0.04
-    knee_min: float = 0.10
+    knee_min: float = 0.05
     zmp_heel: float = 0.05
     zmp_toe: float = 0.02
     swing_lift: float = 0.05
     harmonics: int = 4
-    iterations: int = 3
+    iterations: int = 5
+    ankle_bound: bool = True
+    bound_weight: float = 100.0
+    supply_pressure: float = 210e5
 
 
 class Geometry:
@@ -206,8 +222,9 @@ def cart_table_com(p_ref, dt, zc, x_start, r_jerk=R_JERK, q_error=Q_ERROR):
     Pu, Ju = P[:, 3:], J[:, 3:]
     a = p_ref[:k - 1] - P[:, :3] @ known
     b = -(J[:, :3] @ known)
-    lhs = (q_error * (Pu.T @ Pu) + r_jerk * (Ju.T @ Ju)).tocsc()
-    y = spl.spsolve(lhs, q_error * (Pu.T @ a) + r_jerk * (Ju.T @ b))
+    Qe = sp.diags(np.broadcast_to(np.asarray(q_error, dtype=float), (k,))[:k - 1])
+    lhs = (Pu.T @ Qe @ Pu + r_jerk * (Ju.T @ Ju)).tocsc()
+    y = spl.spsolve(lhs, Pu.T @ (Qe @ a) + r_jerk * (Ju.T @ b))
     return np.concatenate([[x_start], y])
 
 
@@ -413,6 +430,75 @@ def multibody_zmp(mass, Iyy, com, ang, dt):
     return (np.gradient(K, dt) + GRAVITY * (com[:, :, 0] @ mass)) / (mass.sum() * GRAVITY + zdd)
 
 
+def ankle_force_limits(p_supply, share=None, margin=None):
+    """(pull < 0, push > 0) ankle cylinder forces (N) the plan may ask for at supply pressure p_supply (Pa): the
+    load pressure share ``share`` of the supply on the pulling annulus / pushing cap (Merritt 1967, the servo valve's
+    load pressure at its maximum power, 2/3 p_s, docs/sources.md#balance-planning; the walk's ankle saturates there,
+    docs/balance.md, "Session 6, later") times ``margin`` (the reserve left to the feedback), tank at 0 bar gauge."""
+    from exo_mj.hydraulics import params  # areas only (the cylinder's one owner)
+
+    cyl = params.default_cylinders()["ankle"]
+    share = ANKLE_LOAD_SHARE if share is None else share
+    margin = ANKLE_MARGIN if margin is None else margin
+    return -share * margin * p_supply * cyl.area_b, share * margin * p_supply * cyl.area_a
+
+
+def ankle_moment_arms(model, q, side, dq=1e-6):
+    """The ankle cylinder's moment arm (k,) (m, d length / d ankle angle, central difference of MuJoCo's tendon
+    length) of leg ``side`` at the posture series q (k, nq)."""
+    i, a = C.CYLINDERS.index(f"{side}_ankle_cyl"), motion._joint_adr(model, f"{side}_ankle")
+    qp, qm = q.copy(), q.copy()
+    qp[:, a] += dq
+    qm[:, a] -= dq
+    return (body.joint_reference_to_lengths(model, qp)[:, i] - body.joint_reference_to_lengths(model, qm)[:, i]) / (
+        2 * dq)
+
+
+def stance_ankles(w, t, q, dt):
+    """The single-support stance ankle by the plan's own inverse dynamics: (tau (2, k), arm (2, k), fz (k,)): the
+    ankle's joint torque (N m, + dorsiflexing; left, right; NaN where that leg is not the only one on the floor),
+    its cylinder's moment arm (m, :func:`ankle_moment_arms`) and the floor's vertical force sum m_b (z_b'' + g) (N).
+    The moment about the stance ankle of every body but that foot, sum (r_b - r_A) x m_b (a_b + g) +
+    I_b theta_b'' (rates by central differences of the posture series q (k, nq) sampled every dt s), is the moment
+    the foot gives the shank: the joint torque; the cylinder force is tau / arm (+ extends)."""
+    ang, pos = w.pl.frames(q)
+    root = np.stack([q[:, w.root[0]], q[:, w.root[1]] + w.geo.pelvis_z0], axis=1)[:, None, :]
+    com = pos + motion._rot(ang, w.pl.ipos) + root
+    pos = pos + root
+    acc = np.gradient(np.gradient(com, dt, axis=0), dt, axis=0)
+    alpha = np.gradient(np.gradient(ang, dt, axis=0), dt, axis=0)
+    tau, arm = np.full((2, len(t)), np.nan), np.full((2, len(t)), np.nan)
+    cycles = w.cycles(t)
+    m = w.model
+    for leg, side in enumerate(("left", "right")):
+        foot = m.body(f"{side}_foot").id
+        rest = [b for b in range(1, m.nbody) if b != foot and m.body_parentid[b] != foot]
+        r = com[:, rest] - pos[:, foot][:, None]
+        F = w.mass[rest][:, None] * (acc[:, rest] + [0.0, GRAVITY])
+        single = (cycles[1 - leg] % 1.0) >= TOE_OFF  # the other foot in the air
+        tau[leg, single] = ((r[..., 1] * F[..., 0] - r[..., 0] * F[..., 1]).sum(axis=1)
+                            + alpha[:, rest] @ w.Iyy[rest])[single]
+        arm[leg, single] = ankle_moment_arms(m, q[single], side)
+    return tau, arm, (w.mass[None, :] * (acc[:, :, 1] + GRAVITY)).sum(axis=1)
+
+
+def stance_ankle_forces(w, t, q, dt):
+    """The single-support stance ankle cylinder forces (2, k) (N, + extends; NaN elsewhere; :func:`stance_ankles`)."""
+    tau, arm, _ = stance_ankles(w, t, q, dt)
+    return tau / arm
+
+
+def ankle_zmp_bounds(w, t, q, dt, p_mb, limits):
+    """(lo, hi) (k,) of the ZMP the stance ankle can carry in single support (-inf / inf elsewhere): the ankle's
+    torque falls by F_z per metre the ZMP moves forward (tau = -(p - x_A) F_z + h F_x + ..., the foot's own
+    inertia left out), so with the plan's torque tau at its multibody ZMP p_mb (k,) and the cylinder's force range
+    ``limits`` (pull, push) (N): hi = p_mb + (tau - arm pull) / F_z, lo = p_mb - (arm push - tau) / F_z."""
+    tau, arm, fz = stance_ankles(w, t, q, dt)
+    hi = np.nanmin(np.where(np.isnan(tau), np.inf, p_mb + (tau - arm * limits[0]) / fz), axis=0)
+    lo = np.nanmax(np.where(np.isnan(tau), -np.inf, p_mb - (arm * limits[1] - tau) / fz), axis=0)
+    return lo, hi
+
+
 def table_step(model, pitch):
     """The gait table's step (m): heel to heel at its heel strike (phase 0, the table's ankles) at pelvis pitch."""
     one = np.array([0.0])
@@ -435,6 +521,7 @@ def plan(model, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp
     and multibody ZMP against the reference (m), the multibody ZMP's margin to the support (m, < 0 outside) over
     [0, duration], the lowest knee cosine (> 1: a leg out of reach) and the centre-of-mass height z_c (m)."""
     w = _Walker(model, stride_time, arm_swing, elbow, start_ramp, start_phase, prm)
+    limits = ankle_force_limits(prm.supply_pressure)
     n_prev = int(round(PREVIEW_S / PLAN_DT))
     t = np.arange(int(math.ceil((duration + PREVIEW_S) / PLAN_DT)) + 1) * PLAN_DT
     k = len(t)
@@ -442,8 +529,13 @@ def plan(model, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp
     feet = w.feet(t)
     zc = w.geo.pelvis_z0  # first guess of the centre of mass height, then the planned one
     target, off, pz = p_ref.copy(), np.zeros((k, 2)), np.full(k, w.geo.pelvis_z0)
+    weight = np.full(len(target), Q_ERROR)
+    ph = [c % 1.0 for c in w.cycles(t)]
+    on_toe = np.zeros(k, bool)  # single support on one foot's toe edge: the rotation about it is not driven
+    for leg in range(2):
+        on_toe |= (ph[leg] >= prm.heel_off) & (ph[leg] < TOE_OFF) & (ph[1 - leg] >= TOE_OFF)
     for _ in range(prm.iterations + 1):
-        xs = cart_table_com(target, PLAN_DT, zc, target[0])[:k]
+        xs = cart_table_com(target, PLAN_DT, zc, target[0], q_error=weight[:len(target)])[:k]
         for _ in range(4):  # the pelvis that carries the planned centre of mass (fixed point)
             px = xs - off[:, 0]
             pz = pelvis_height(w.cycles(t)[0], w.height_bound(px, feet), prm.harmonics)
@@ -452,6 +544,12 @@ def plan(model, duration, stride_time=1.8, arm_swing=0.3, elbow=0.35, start_ramp
         p_cart = cart_table_zmp(xs, PLAN_DT, zc)
         p_mb = w.multibody_zmp(q, PLAN_DT)
         target = p_ref.copy()
+        if prm.ankle_bound:  # the reference ZMP no further than the stance ankle's cylinder can hold it
+            lo, hi = ankle_zmp_bounds(w, t, q, PLAN_DT, p_mb, limits)
+            lo[on_toe], hi[on_toe] = -np.inf, np.inf  # on the toe edge the ZMP can only be on it
+            bound = (target[:k] < lo) | (target[:k] > hi) | on_toe
+            weight[:k][bound] = prm.bound_weight * Q_ERROR  # where a bound held once, it is tracked closely
+            target[:k] = np.clip(target[:k], lo, hi)
         target[:k] -= p_mb - p_cart  # Kajita's second stage: the reference less the multibody model's departure
         zc = float(np.mean(pz + off[:, 1]))
     use = t <= duration + 1e-9

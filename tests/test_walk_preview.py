@@ -79,3 +79,49 @@ def test_multibody_zmp_at_rest_is_the_centre_of_mass(model, planned):
     mujoco.mj_kinematics(model, d)
     mujoco.mj_comPos(model, d)
     assert np.abs(p - d.subtree_com[0][0]).max() < 1e-9
+
+
+def test_ankle_force_limits_are_two_thirds_of_supply_on_the_areas():
+    """The plan's ankle force range: 2/3 of the supply pressure (Merritt's load pressure at the servo valve's
+    maximum power) on the 25 mm bore's annulus (12 mm rod) in pull and its cap in push, times the margin."""
+    pull, push = wp.ankle_force_limits(210e5, margin=1.0)
+    assert abs(pull + 2 / 3 * 210e5 * np.pi / 4 * (0.025**2 - 0.012**2)) < 1e-9
+    assert abs(push - 2 / 3 * 210e5 * np.pi / 4 * 0.025**2) < 1e-9
+    assert wp.ankle_force_limits(210e5)[0] == pytest.approx(wp.ANKLE_MARGIN * pull, rel=1e-15)
+
+
+def test_stance_ankle_torque_balances_the_floor_reaction(model, planned):
+    """The single-support stance ankle's torque by the plan's inverse dynamics (every body above the ankle,
+    top-down) against the floor's reaction at the multibody ZMP (the whole body's momentum rates): with the stance
+    foot flat and still, tau = -(p - x_A) F_z - z_A F_x + m_foot g (x_foot - x_A). The two sum the same dynamics
+    by different finite differences: within 0.5 N m of a few hundred."""
+    w, t, px, pz, _ = planned
+    q, _ = w.posture(t, px, pz, w.feet(t))
+    dt = wp.PLAN_DT
+    tau, arm, fz = wp.stance_ankles(w, t, q, dt)
+    p = w.multibody_zmp(q, dt)
+    ang, pos = w.pl.frames(q)
+    root = np.stack([q[:, w.root[0]], q[:, w.root[1]] + w.geo.pelvis_z0], axis=1)[:, None, :]
+    com = pos + motion._rot(ang, w.pl.ipos) + root
+    fx = (w.mass[None] * np.gradient(np.gradient(com[..., 0], dt, axis=0), dt, axis=0)).sum(axis=1)
+    foot = model.body("left_foot").id
+    ankle = pos[:, foot] + root[:, 0]
+    ph = w.cycles(t)[0] % 1.0
+    flat = ~np.isnan(tau[0]) & (ph > wp.FOOT_FLAT + 0.02) & (ph < w.prm.heel_off - 0.02)
+    floor = -(p - ankle[:, 0]) * fz - ankle[:, 1] * fx + (com[:, foot, 0] - ankle[:, 0]) * w.mass[foot] * wp.GRAVITY
+    assert flat.sum() > 100 and np.abs(tau[0] - floor)[flat].max() < 0.5
+    assert np.abs(tau[0])[flat].max() > 200.0  # a real load, not a trivial agreement
+    assert np.all(arm[0][flat] > 0.09)  # the ankle cylinder's moment arm (models/README.md: ankle +)
+
+
+def test_planned_stance_ankle_inside_the_cylinders_force_range(model, planned):
+    """The point of the ankle bound (docs/balance.md#session-6-zmp-preview-planning): through every single
+    support the plan's stance ankle cylinder force stays inside 2/3 of the supply on its areas (the valve's
+    maximum-power load), where the walk without the bound asked 5.06 kN of pull (the cylinder saturated there)."""
+    w, t, px, pz, _ = planned
+    q, _ = w.posture(t, px, pz, w.feet(t))
+    F = wp.stance_ankle_forces(w, t, q, wp.PLAN_DT)
+    pull, push = wp.ankle_force_limits(w.prm.supply_pressure, margin=1.0)
+    single = ~np.isnan(F)
+    assert single.sum() > 200
+    assert pull < np.nanmin(F) and np.nanmax(F) < push
