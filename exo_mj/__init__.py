@@ -64,19 +64,44 @@ def kernel_sources(root=None):
     return sorted(seen)
 
 
-def _numba_cache_dir(root=None):
-    """<base>/<hash>: base is $NUMBA_CACHE_DIR if set, else ~/.cache/exo_mj/numba; hash is a short sha256 over the
-    path and bytes of every file of :func:`kernel_sources`."""
-    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "exo_mj", "numba")
-    root = Path(root or Path(__file__).resolve().parent)
+def _sources_digest(root):
+    """sha256 hex over the path and bytes of every file of :func:`kernel_sources`."""
     digest = hashlib.sha256()
     for path in kernel_sources(root):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(b"\0")
         digest.update(path.read_bytes())
         digest.update(b"\0")
-    return os.path.join(base, digest.hexdigest()[:16])
+    return digest.hexdigest()
 
+
+def _numba_cache_dir(root=None):
+    """<base>/<hash>: base is $NUMBA_CACHE_DIR if set, else ~/.cache/exo_mj/numba; hash is a short sha256 over the
+    path and bytes of every file of :func:`kernel_sources`. Finding those files parses the package (~0.3-0.8 s per
+    process start here), so the hash is also kept in <base>/sources/, looked up by the path, modification time and
+    size of every .py file of the package: any edit gives another stamp (numba's own cache goes by a file's time
+    and size alike) and the hash is then computed afresh."""
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "exo_mj", "numba")
+    root = Path(root or Path(__file__).resolve().parent)
+    stamp = hashlib.sha256(str(root).encode())
+    for path in sorted(root.rglob("*.py")):
+        st = path.stat()
+        stamp.update(f"{path.relative_to(root).as_posix()}\0{st.st_mtime_ns}\0{st.st_size}\0".encode())
+    memo = Path(base) / "sources" / stamp.hexdigest()[:32]
+    try:
+        digest = memo.read_text().strip()
+    except OSError:
+        digest = ""
+    if len(digest) != 64:
+        digest = _sources_digest(root)
+        try:  # written whole or not at all (a rename); a read-only base only costs the parse next time
+            memo.parent.mkdir(parents=True, exist_ok=True)
+            tmp = memo.with_name(f"{memo.name}.{os.getpid()}.tmp")
+            tmp.write_text(digest)
+            os.replace(tmp, memo)
+        except OSError:
+            pass
+    return os.path.join(base, digest[:16])
 
 # numba's on-disk cache (cache=True) checks only the source file of each dispatcher, so a kernel that inlines
 # functions (or reads constants) from another file would load stale machine code after that file is edited. One cache

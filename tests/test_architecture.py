@@ -50,9 +50,10 @@ def test_an_unregistered_mode_is_refused_naming_the_allowed_ones():
         scn.load(scn.resolve_path("scenarios/standup.toml"), ['mode="march"'])
 
 
-def test_compile_cache_is_keyed_by_what_compiled_code_can_see(tmp_path):
+def test_compile_cache_is_keyed_by_what_compiled_code_can_see(tmp_path, monkeypatch):
     """numba's cache checks only a dispatcher's own file; exo_mj keys its cache directory by the numba files and all
-    they import from the package (a layout constant inlined into a kernel must invalidate it), not by the rest."""
+    they import from the package (a layout constant inlined into a kernel must invalidate it), not by the rest; the
+    key kept for a package state (by its files' times and sizes) is the one its files' bytes give."""
     import shutil
 
     import exo_mj
@@ -65,7 +66,10 @@ def test_compile_cache_is_keyed_by_what_compiled_code_can_see(tmp_path):
     assert not {"plots.py", "cli.py", "paper/document.py"} & sources
     copy = tmp_path / "exo_mj"
     shutil.copytree(root, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
     key = exo_mj._numba_cache_dir(copy)
+    assert key == str(tmp_path / "numba" / exo_mj._sources_digest(copy)[:16])
+    assert len(list((tmp_path / "numba" / "sources").iterdir())) == 1 and exo_mj._numba_cache_dir(copy) == key
     with open(copy / "plots.py", "a") as f:
         f.write("\n# an edit compiled code cannot see\n")
     assert exo_mj._numba_cache_dir(copy) == key
