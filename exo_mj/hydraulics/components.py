@@ -122,8 +122,8 @@ def rqroot(x):
     Why: the drive loop is bound by the divider; two double square roots and a division of 4 lanes take ~30 of
     its cycles, the single-precision roots on half-width vectors a few (LLVM's rsqrtps estimate where the fastmath
     flags allow it), the Newton steps none (multiplies): the right-hand side ~8 % cheaper again
-    (benchmarks/README.md, session 6). The estimate's last bits are CPU-model specific (rsqrtps); on one machine
-    the result is the same bit for bit."""
+    (benchmarks/README.md, session 6). The estimate's last bits are CPU-model specific (rsqrtps) and differ between
+    its scalar and vector forms."""
     xf = np.float32(x)
     y = np.float64(np.float32(1.0) / np.sqrt(np.sqrt(xf)))
     y2 = y * y
