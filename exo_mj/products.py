@@ -8,7 +8,7 @@ other. A failure of one does not stop the other: its files are complete before t
 
 They are drawn one after the other where the second process would only compete for the cores: in a process that
 was itself started by another (a study's worker, a render worker: its siblings use the cores), and while the
-machine has no core to spare (1-minute load average above cores - 1). On the 2-core development VM with two other
+machine has no core to spare (1-minute load average, this process's own simulation included, above the cores). On the 2-core development VM with two other
 agents' simulations running (load 3.5-5) drawing them together took 0.76-0.84x the wall time of one after the
 other and ~20 % more CPU (the second interpreter's start, contention).
 """
@@ -68,9 +68,11 @@ def write_products(run_dir, plots=True, video=None, progress=None, concurrent=No
 
 
 def _spare_core():
-    """Whether the 1-minute load average leaves at least one of this process's cores idle."""
+    """Whether the 1-minute load average leaves at least one of this process's cores idle. The average includes
+    this process itself, which has just simulated on one core (~1 of it): a spare core is a load of at most the
+    core count (on the 2-core VM a lone `make demo` sees 1.3-1.5 there)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return os.getloadavg()[0] <= cores - 1
+    return os.getloadavg()[0] <= cores
 
 
 def _render(run_dir, video, progress):
