@@ -17,6 +17,9 @@ Deterministic: the same image in gives the same bytes out (no threads, no fast-m
 import numpy as np
 from numba import njit
 
+#: the video's anti-aliasing methods (``video.antialias``, :func:`exo_mj.render.render_run`): this module's FXAA,
+#: MuJoCo's multisampling, none
+METHODS = ("fxaa", "msaa", "none")
 #: FXAA 3.11 ``fxaaQualityEdgeThreshold``: least local contrast, relative to the local maximum luma, that is
 #: treated as an edge (the header's "high quality" 0.125; its default 0.166 leaves more edges jagged)
 EDGE_THRESHOLD = 0.125

@@ -47,8 +47,7 @@ IDLE_RGBA = np.array([0.55, 0.55, 0.55, 1.0])
 PUSH_RGBA = np.array([0.90, 0.10, 0.05, 1.0])
 PULL_RGBA = np.array([0.10, 0.30, 0.95, 1.0])
 MIN_TENDON_WIDTH = 0.008  # m; MuJoCo's default 3 mm is a pixel or two in a full-body shot
-#: the anti-aliasing methods of :func:`render_run` (``video.antialias``)
-ANTIALIAS = ("fxaa", "msaa", "none")
+ANTIALIAS = aa.METHODS  # the anti-aliasing methods of :func:`render_run`
 
 
 def render_run(run_dir, out_path=None, camera="side", width=1280, height=720, fps=30, strip=True, progress=None,

@@ -22,6 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from exo_mj.antialias import METHODS as ANTIALIAS_METHODS
 from exo_mj.errors import InputError, read_toml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -226,7 +227,7 @@ class Video(_Section):
     shadows: bool = key(False, doc="shadows and floor reflection (about 4x slower with software OpenGL)")
     antialias: str = key("fxaa", doc="edge anti-aliasing: fxaa (one sample per pixel, edges smoothed afterwards; "
                          "exo_mj.antialias), msaa (MuJoCo's multisampling, ~2.5x slower a frame with software "
-                         "OpenGL) or none (jagged); benchmarks/README.md", choices=("fxaa", "msaa", "none"))
+                         "OpenGL) or none (jagged); benchmarks/README.md", choices=ANTIALIAS_METHODS)
     samples: int = key(4, "-", 0, 16, "samples per pixel of antialias = msaa (MuJoCo's default 4)", lo_open=False)
 
 
