@@ -139,23 +139,34 @@ class _Kin:
         return ang, pos + motion._rot(ang, self.pl.ipos)
 
 
-def multibody_zmp(mass, Iyy, com, ang, dt, shift):
-    """ZMP x (k,) of a periodic motion sampled every dt (s): body centres of mass com (k, nb, 2) (world x, z),
-    link pitches ang (k, nb); the motion repeats after k samples displaced by ``shift`` (m) in x.
+def multibody_zmp(mass, Iyy, com, ang, dt, shift=None):
+    """ZMP x (k,) of a motion sampled every dt (s): body centres of mass com (k, nb, 2) (world x, z), link pitches
+    ang (k, nb), masses (nb,) and inertias about y (nb,) (docs/sources.md#zmp, the multibody form):
 
-    p = [d/dt (sum m (x z' - z x') - sum I theta') + g sum m x] / sum m (z'' + g)."""
-    sh = np.array([shift, 0.0])
-    ext = np.concatenate([com[-2:] - sh, com, com[:2] + sh])
-    v = (ext[2:] - ext[:-2]) / (2 * dt)  # (k + 2, nb, 2), centred on samples -1 .. k
-    aext = np.concatenate([ang[-2:], ang, ang[:2]])
-    w = (aext[2:] - aext[:-2]) / (2 * dt)
-    x, z = ext[1:-1, :, 0], ext[1:-1, :, 1]
-    K = np.einsum("b,kb->k", mass, x * v[:, :, 1] - z * v[:, :, 0]) - w @ Iyy
-    Kd = (K[2:] - K[:-2]) / (2 * dt)
-    zc = ext[:, :, 1] @ mass
-    zdd = (zc[2:] - 2 * zc[1:-1] + zc[:-2]) / dt**2
-    num = Kd + GRAVITY * (com[:, :, 0] @ mass)
-    return num / (mass.sum() * (zdd[1:-1] + GRAVITY))
+        p = [d/dt (sum m (x z' - z x') - sum I theta') + g sum m x] / (sum m z'' + g sum m).
+
+    ``shift`` (m): the motion is periodic, repeating after k samples displaced by ``shift`` in x, and the rates are
+    central differences across the ends; None: an open motion, one-sided differences at its ends."""
+    if shift is None:
+        x, z = com[:, :, 0], com[:, :, 1]
+        v = np.gradient(com, dt, axis=0)
+        w = np.gradient(ang, dt, axis=0)
+        K = np.einsum("b,kb->k", mass, x * v[:, :, 1] - z * v[:, :, 0]) - w @ Iyy
+        Kd = np.gradient(K, dt)
+        zdd = np.gradient(np.gradient(z @ mass, dt), dt)
+    else:
+        sh = np.array([shift, 0.0])
+        ext = np.concatenate([com[-2:] - sh, com, com[:2] + sh])
+        v = (ext[2:] - ext[:-2]) / (2 * dt)  # (k + 2, nb, 2), centred on samples -1 .. k
+        aext = np.concatenate([ang[-2:], ang, ang[:2]])
+        w = (aext[2:] - aext[:-2]) / (2 * dt)
+        x, z = ext[1:-1, :, 0], ext[1:-1, :, 1]
+        K = np.einsum("b,kb->k", mass, x * v[:, :, 1] - z * v[:, :, 0]) - w @ Iyy
+        Kd = (K[2:] - K[:-2]) / (2 * dt)
+        # d2/dt2 sum m z (kg m / s2) by the same difference of a difference as Kd, so that a mass heaving at fixed
+        # x has its ZMP at x to round-off
+        zdd = (v[2:, :, 1] - v[:-2, :, 1]) @ mass / (2 * dt)
+    return (Kd + GRAVITY * (com[:, :, 0] @ mass)) / (zdd + GRAVITY * mass.sum())
 
 
 def _full_cycle(kin, model, q_half, n, heel_off=None):

@@ -83,7 +83,12 @@ def _export_again(m, variant, arrays):
     info = json.loads(str(arrays["info"]))
     sol = balance.plan_walk(m, STRIDE_TIME, u0=np.array(info["u"]), max_nfev=0, **variant)
     fresh = solve_cache._encode_walk(sol)
-    same = all(np.array_equal(fresh[k], arrays[k]) for k in arrays if k != "info") and sol.info["u"] == info["u"]
+    same = all(np.array_equal(fresh[k], arrays[k]) for k in arrays if k != "info")
+    # the plan's own record (step, closure, planned ZMP margins, ...) too: an edit of the residual (the ZMP) leaves
+    # the export at u unchanged but moves these, and the solve's optimum with them
+    same &= all(sol.info[k] == v for k, v in info.items() if k not in SOLVE_RECORD)
+    # the cost at u, to round-off of the sum of squares: another residual with the same record still shows here
+    same &= bool(np.isclose(sol.info["cost"], info["cost"], rtol=1e-12, atol=0.0))
     if not same:
         return None
     sol.info.update({k: info[k] for k in SOLVE_RECORD if k in info})

@@ -60,7 +60,7 @@ import scipy.sparse.linalg as spl
 
 from exo_mj import body, motion
 from exo_mj import constants as C
-from exo_mj.balance import GRAVITY, _inertia_yy
+from exo_mj.balance import GRAVITY, _inertia_yy, multibody_zmp
 
 FOOT_FLAT, TOE_OFF = motion.FOOT_FLAT, motion.TOE_OFF  # gait events, docs/sources.md#gait-events
 PLAN_DT = 0.005  # s, the pattern generator's sample time (Kajita et al. 2003 use 5 ms)
@@ -415,19 +415,6 @@ class _Walker:
         com = pos + motion._rot(ang, self.pl.ipos)
         com = com + np.stack([q[:, self.root[0]], q[:, self.root[1]] + self.geo.pelvis_z0], axis=1)[:, None, :]
         return multibody_zmp(self.mass, self.Iyy, com, ang, dt)
-
-
-def multibody_zmp(mass, Iyy, com, ang, dt):
-    """ZMP x (k,) of a motion sampled every dt (s), body centres of mass com (k, nb, 2) (world x, z), link pitches
-    ang (k, nb), masses (nb,) and inertias about y (nb,) (docs/sources.md#zmp, the multibody form; the rates by
-    central differences, one-sided at the ends):
-    p = [d/dt (sum m (x z' - z x') - sum I theta') + g sum m x] / sum m (z'' + g)."""
-    v = np.gradient(com, dt, axis=0)
-    w = np.gradient(ang, dt, axis=0)
-    K = np.einsum("b,kb->k", mass, com[:, :, 0] * v[:, :, 1] - com[:, :, 1] * v[:, :, 0]) - w @ Iyy
-    zc = com[:, :, 1] @ mass
-    zdd = np.gradient(np.gradient(zc, dt), dt)
-    return (np.gradient(K, dt) + GRAVITY * (com[:, :, 0] @ mass)) / (mass.sum() * GRAVITY + zdd)
 
 
 def ankle_force_limits(p_supply, share=None, margin=None):

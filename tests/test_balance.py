@@ -72,17 +72,17 @@ def test_multibody_zmp_limits():
     np.testing.assert_allclose(p, 0.3 + I[0] * 0.2 * w**2 * np.sin(w * t) / (2.0 * 9.81), atol=2e-5)
 
 
-@pytest.mark.xfail(strict=True, reason="defect found at the session-6 stop: balance.multibody_zmp's denominator is "
-                   "M (sum m z'' + g), not sum m z'' + M g; the zmp plans were solved with it (docs/balance.md)")
 def test_multibody_zmp_of_a_heaving_point_mass_is_its_x():
     """A point mass at fixed x moving only vertically has its ZMP at x, whatever its vertical acceleration:
-    p = m x (z'' + g) / (m (z'' + g)) (walk_preview.multibody_zmp, the open-motion form, gives it)."""
+    p = m x (z'' + g) / (m (z'' + g)); both forms, periodic and open (the session-6 stop found the periodic one's
+    denominator M (sum m z'' + g), docs/balance.md)."""
     n, T = 400, 2.0
     t = np.arange(n) * T / n
     mass, I = np.array([70.0]), np.array([1.0])
     heave = np.stack([np.full(n, 0.1), 1.0 + 0.02 * np.sin(8 * math.pi * t / T)], axis=1)[:, None, :]
-    p = balance.multibody_zmp(mass, I, heave, np.zeros((n, 1)), T / n, 0.0)
-    np.testing.assert_allclose(p, 0.1, atol=1e-6)
+    for shift in (0.0, None):
+        p = balance.multibody_zmp(mass, I, heave, np.zeros((n, 1)), T / n, shift)
+        np.testing.assert_allclose(p, 0.1, atol=1e-6)
 
 
 def test_double_support_closes_exactly(model):
