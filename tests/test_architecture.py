@@ -76,3 +76,70 @@ def test_compile_cache_is_keyed_by_what_compiled_code_can_see(tmp_path, monkeypa
     with open(copy / "hydraulics" / "layout.py", "a") as f:
         f.write("\n# an edit of a file the kernels import\n")
     assert exo_mj._numba_cache_dir(copy) != key
+
+
+def _dispatchers():
+    """Every numba dispatcher of the package's files with a numba decorator: {qualified name: dispatcher}."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    import exo_mj
+
+    root = Path(exo_mj.__file__).resolve().parent
+    out = {}
+    for path in exo_mj.kernel_sources():
+        if not exo_mj._COMPILED.search(path.read_bytes()):
+            continue
+        rel = path.relative_to(root.parent).with_suffix("")
+        name = ".".join(p for p in rel.parts if p != "__init__")
+        if "fast_loop_variant" in name:
+            continue
+        mod = importlib.import_module(name)
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
+                out[f"{name}.{attr}"] = obj
+    return out
+
+
+def _called_kernels(disp, seen=None):
+    """The dispatchers ``disp`` calls that numba does not inline at its own level (inline != "always"): those are
+    linked as machine code when loaded from the cache, but as LLVM IR (and may be inlined by LLVM) when compiled
+    in the same process. Callees inlined by numba are followed, since they compile with the caller's flags."""
+    from numba.core.registry import CPUDispatcher
+
+    seen = set() if seen is None else seen
+    out = set()
+    code = [disp.py_func.__code__]
+    while code:
+        c = code.pop()
+        code += [k for k in c.co_consts if hasattr(k, "co_names")]
+        for n in c.co_names:
+            obj = disp.py_func.__globals__.get(n)
+            if not isinstance(obj, CPUDispatcher) or obj in seen:
+                continue
+            seen.add(obj)
+            if obj.targetoptions.get("inline") == "always":
+                out |= _called_kernels(obj, seen)
+            else:
+                out.add(obj)
+    return out
+
+
+def test_no_fastmath_kernel_calls_another():
+    """Same input, same output bit for bit on every installation: a kernel compiled with fastmath flags (contract,
+    reassoc: LLVM may fuse and reorder its arithmetic) must not call another flagged kernel that numba links
+    separately. Compiled in one process, LLVM can inline the callee and fuse across the call; loaded from the
+    cache, the callee is machine code and nothing fuses, so the result depended on the order in which a machine
+    first compiled its kernels (benchmarks/README.md, "Round-off and the compile cache")."""
+    kernels = _dispatchers()
+    assert {"exo_mj.hydraulics.model.rhs_lanes", "exo_mj.hydraulics.rosw.advance_rosw",
+            "exo_mj.fast_loop.run_chunk"} <= set(kernels)  # the search found the hot kernels
+    flagged = {name for name, d in kernels.items() if d.targetoptions.get("fastmath")}
+    assert "exo_mj.hydraulics.model.rhs_lanes" in flagged
+    bad = []
+    for name in sorted(flagged):
+        for callee in _called_kernels(kernels[name]):
+            if callee.targetoptions.get("fastmath"):
+                bad.append(f"{name} -> {callee.py_func.__module__}.{callee.py_func.__name__}")
+    assert not bad, bad
