@@ -64,11 +64,8 @@ from exo_mj.hydraulics.valves.direct_drive import direct_drive_valve  # compiled
 FLAG = np.array([False, True])
 ON, OFF = 1, 0
 
-# The fastmath flags of the leaf kernels: the right-hand side (the components inline into rhs_lanes and compile
-# with its flags) and the W-solve. Their callers (the integrators) have none: compiled in one process, LLVM may
-# inline a callee and fuse or reorder its arithmetic with a flagged caller's, while a callee loaded from the cache is
-# machine code; flags on both sides made the result depend on the order a machine first compiled its kernels
-# (tests/test_architecture.py::test_no_fastmath_kernel_calls_another).
+# The fastmath flags of the right-hand side and of the integrators' inner loops (the components inline into
+# rhs_lanes and compile with its flags).
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from exo_mj.hydraulics.layout import DRIVE_PRESSURES, G_PCAV, NDRV, NO, NOG, NPUMP, PS, PUY
-from exo_mj.hydraulics.model import FLAG, ON, lane_block_size, pack_lanes, rhs_lanes
+from exo_mj.hydraulics.model import FASTMATH, FLAG, ON, lane_block_size, pack_lanes, rhs_lanes
 
 
 @njit(cache=True)
@@ -39,7 +39,7 @@ def clamp_pressures(y, n, pcav, clamps):
                 clamps[2 + 4 * i + k] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def accumulate(w, O, OG, avg, avg_g):
     """Add w * outputs to the running integrals."""
     n = O.shape[0]

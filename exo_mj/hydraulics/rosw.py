@@ -284,7 +284,7 @@ def _transformed(alpha, gammas, b):
 ROSW_A, ROSW_C, ROSW_M, ROSW_NODES = _transformed(ROSW_ALPHA, ROSW_GAMMAS, ROSW_B)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd, Jc, tmp):
     """Advance y in place by nsub sub-steps of ROS34PW2 in transformed form (Hairer-Wanner IV.7; the tableau
     ROSW_* is compiled in as constants):
