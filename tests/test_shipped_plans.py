@@ -58,3 +58,16 @@ def test_a_changed_plan_is_not_re_keyed(stale_copy):
     left = shipped_plans.upkeep(say=said.append)
     assert left[0] == {} and not new.exists() and stale.is_file()
     assert "changes the plan of walk_zmp-stale.npz" in said[0]
+
+
+def test_a_changed_residual_is_not_re_keyed(stale_copy, monkeypatch):
+    """An edit of the plan's residual alone (here: its ZMP 1 mm further forward, the kind of edit 24a0e94's formula
+    fix was) leaves the export at the solved unknowns bit for bit the same, but moves the plan's record (its ZMP
+    margins) and the optimum: the plan is reported, not re-keyed."""
+    _, stale, new = stale_copy
+    zmp = balance.multibody_zmp
+    monkeypatch.setattr(balance, "multibody_zmp", lambda *a, **k: zmp(*a, **k) + 1e-3)
+    said = []
+    left = shipped_plans.upkeep(say=said.append)
+    assert left[0] == {} and not new.exists() and stale.is_file()
+    assert "changes the plan of walk_zmp-stale.npz" in said[0]
