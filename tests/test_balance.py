@@ -214,11 +214,10 @@ def test_planned_walk_keeps_its_contacts(model, plan_corners):
         assert lo < a.min() and a.max() < hi
 
 
-@pytest.mark.xfail(reason="known: the heel-strike residuals are not met at the solver's evaluation limit (the ZMP "
-                   "terms dominate the cost): the planner's model takes the swing heel to the sole's level at 49.2 % "
-                   "and 5.9 mm below it at heel strike, and the exported spline bridges the 24 mrad jump of the "
-                   "stance / trailing ankle at heel strike within its last 3.75 ms (7.0 mm); docs/balance.md",
-                   strict=True)
+@pytest.mark.xfail(reason="known: the heel-strike residuals trade against the ZMP terms in the least squares (the "
+                   "solve converges since session 7's ZMP correction): the exported plan takes the swing heel to "
+                   "the sole's level at 49.9 % and 1.2 mm below it at heel strike (before the correction 49.2 % and "
+                   "5.9 mm, at the evaluation limit); docs/balance.md", strict=True)
 def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
     """The swing heel stays above the stance sole until the heel strike at 50 %."""
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
