@@ -409,11 +409,15 @@ class _Walker:
         """Whole-body centre of mass relative to the pelvis origin (k, 2)."""
         return self.pl.feet(q)[1]
 
+    def bodies(self, q):
+        """Every body's pitch (k, nb), frame origin and centre of mass (k, nb, 2) (world x, z) at postures q."""
+        ang, pos = self.pl.frames(q)
+        root = np.stack([q[:, self.root[0]], q[:, self.root[1]] + self.geo.pelvis_z0], axis=1)[:, None, :]
+        return ang, pos + root, pos + motion._rot(ang, self.pl.ipos) + root
+
     def multibody_zmp(self, q, dt):
         """The multibody ZMP x (k,) of the posture series q (k, nq) sampled every dt (s)."""
-        ang, pos = self.pl.frames(q)
-        com = pos + motion._rot(ang, self.pl.ipos)
-        com = com + np.stack([q[:, self.root[0]], q[:, self.root[1]] + self.geo.pelvis_z0], axis=1)[:, None, :]
+        ang, _, com = self.bodies(q)
         return multibody_zmp(self.mass, self.Iyy, com, ang, dt)
 
 
@@ -448,10 +452,7 @@ def stance_ankles(w, t, q, dt):
     The moment about the stance ankle of every body but that foot, sum (r_b - r_A) x m_b (a_b + g) +
     I_b theta_b'' (rates by central differences of the posture series q (k, nq) sampled every dt s), is the moment
     the foot gives the shank: the joint torque; the cylinder force is tau / arm (+ extends)."""
-    ang, pos = w.pl.frames(q)
-    root = np.stack([q[:, w.root[0]], q[:, w.root[1]] + w.geo.pelvis_z0], axis=1)[:, None, :]
-    com = pos + motion._rot(ang, w.pl.ipos) + root
-    pos = pos + root
+    ang, pos, com = w.bodies(q)
     acc = np.gradient(np.gradient(com, dt, axis=0), dt, axis=0)
     alpha = np.gradient(np.gradient(ang, dt, axis=0), dt, axis=0)
     tau, arm = np.full((2, len(t)), np.nan), np.full((2, len(t)), np.nan)

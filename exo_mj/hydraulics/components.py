@@ -103,6 +103,13 @@ def ssqrt(dp, dp_lam):
 
 
 @njit(**INLINE)
+def ssqrt_est(dp, dp_lam):
+    """:func:`ssqrt` with the root from :func:`rqroot`: dp (dp^2 + dp_lam^2)^(-1/4), no double root or division
+    (for the drive loop, which the divider bounds)."""
+    return dp * rqroot(dp * dp + dp_lam * dp_lam)
+
+
+@njit(**INLINE)
 def recip2(a, b):
     """(1/a, 1/b) with one division: 1/(a b) times the other factor. a, b > 0 (volumes, roots of pressures), their
     product within the float64 range. Why: the drive loop is bound by the divider (module docstring)."""
@@ -312,20 +319,11 @@ def pilot_stage(ps, pt, py1, py2, h, h0, xs, vs, beta, pcav, dpl, par):
     (dp_y1/dt, dp_y2/dt, A_s (m^2), q01, q02, qn1, qn2 (m^3/s), V_1, V_2 (m^3)).
     """
     kap, eps_h, kc, a_s, vc = par
-    # the four ssqrt as dp (dp^2 + dp_lam^2)^(-1/4) (rqroot), the two chamber stiffnesses beta / V with one
-    # division (recip2)
-    d01 = ps - py1
-    d02 = ps - py2
-    d1t = py1 - pt
-    d2t = py2 - pt
-    i01 = rqroot(d01 * d01 + dpl * dpl)
-    i02 = rqroot(d02 * d02 + dpl * dpl)
-    i1t = rqroot(d1t * d1t + dpl * dpl)
-    i2t = rqroot(d2t * d2t + dpl * dpl)
-    q01 = kap * (d01 * i01)
-    q02 = kap * (d02 * i02)
-    qn1 = kc * spos(h0 - h, eps_h) * (d1t * i1t)
-    qn2 = kc * spos(h0 + h, eps_h) * (d2t * i2t)
+    # the orifice roots by ssqrt_est, the two chamber stiffnesses beta / V with one division (recip2)
+    q01 = kap * ssqrt_est(ps - py1, dpl)
+    q02 = kap * ssqrt_est(ps - py2, dpl)
+    qn1 = kc * spos(h0 - h, eps_h) * ssqrt_est(py1 - pt, dpl)
+    qn2 = kc * spos(h0 + h, eps_h) * ssqrt_est(py2 - pt, dpl)
     v1 = vc + a_s * xs
     v2 = vc - a_s * xs
     r1, r2 = recip2(v1, v2)
