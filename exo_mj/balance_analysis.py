@@ -15,6 +15,12 @@ Definitions (sagittal model, flat floor at z = 0):
 * ZMP: the floor point about which the whole support wrench (ground + the world spring, where on) has no moment:
   the ZMP of the gravito-inertial wrench of the motion (Sardain and Bessonnet 2004, docs/sources.md#zmp). With the
   spring off it is the CoP; with the spring on it is where the feet alone would have to push for the same motion;
+* slide of a foot: the floor-level points of a foot (planar model) all move in x at v = x_o' - theta' z_o (x_o,
+  z_o the foot body's origin, theta its pitch about +y): zero while it rolls on its heel or toe, the slip of the sole
+  on the floor otherwise. Integrated over each stance (the foot carrying >= SLIP_LOAD_FRACTION of the weight), it is
+  the distance the foot slid in that stance. MuJoCo's friction is a soft constraint: a foot under a tangential load
+  creeps at a speed that grows with the load (docs/balance.md#the-feet-slide), which a shoe on a floor below its
+  friction limit does not;
 * support polygon: the convex hull of the floor contact points of the feet (in x, the model is planar); margin:
   the ZMP's distance to its nearest edge (m, negative outside). A margin near zero means a foot rotates about an
   edge (heel or toe rocker, or tipping).
@@ -35,6 +41,9 @@ from exo_mj import constants as C
 CONTACT_MIN_N = 1.0  # N, a contact point carrying less is not counted in the support polygon
 STANCE_FRACTION = 0.01  # a foot carrying more than 1 % of the weight is on the floor
 NEAR_EDGE_M = 0.01  # m, margin below which the ZMP counts as near the polygon edge
+SLIP_LOAD_FRACTION = 0.1  # a foot carrying at least 10 % of the weight counts for the slide (lighter touches, a
+# toe leaving or a heel arriving, slide at almost no load and say nothing about the grip)
+SLIP_GAP_S = 0.05  # s, a stance interrupted for less than this is one stance (the load flickers about the threshold)
 INSIDE_TOL_M = 1e-6  # m, round-off of a centre of pressure on a single contact line (a foot on its heel or toe edge)
 
 
@@ -241,6 +250,40 @@ def standing_pelvis_height(model):
     return float(d.xpos[model.body("pelvis").id][2])
 
 
+def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):
+    """The distance each foot slid on the floor in each of its stances (module docstring, "slide of a foot").
+
+    Args:
+        model: the run's MjModel. t: (n,) sample times (s). qpos: (n, nq). loaded: (n, 2) bool, foot [left, right]
+            on the floor and carrying. gap_s: stances closer than this (s) are joined.
+    Returns [left, right]: each an array of the net slide (m, + forward) of every stance, in time order.
+    """
+    d = mujoco.MjData(model)
+    feet = _foot_bodies(model)
+    n = len(t)
+    x = np.empty((n, 2))
+    z = np.empty((n, 2))
+    pitch = np.empty((n, 2))
+    for i, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        x[i], z[i] = d.xpos[feet, 0], d.xpos[feet, 2]
+        pitch[i] = np.arctan2(d.xmat[feet, 2], d.xmat[feet, 0])  # rotation about +y of each foot frame
+    out = []
+    for f in range(2):
+        speed = np.gradient(x[:, f], t) - np.gradient(np.unwrap(pitch[:, f]), t) * z[:, f] if n > 1 else np.zeros(n)
+        on = np.asarray(loaded[:, f], bool).copy()
+        off = np.flatnonzero(np.diff(np.concatenate([[1], on.astype(int), [1]])))  # edges of the runs of False
+        for a, b in zip(off[::2], off[1::2]):  # fill short gaps between two stances
+            if 0 < a and b < n and t[b] - t[a - 1] < gap_s:
+                on[a:b] = True
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        # the trapezoidal rule over each stance's samples
+        out.append(np.array([float(0.5 * np.sum((speed[a + 1:b] + speed[a:b - 1]) * np.diff(t[a:b])))
+                             for a, b in zip(edges[::2], edges[1::2])]))
+    return out
+
+
 def summarize(model, ch, skip=0.0):
     """The summary's ``ground`` entries: ZMP margin, per-foot reactions, other contacts, pelvis height.
 
@@ -253,12 +296,16 @@ def summarize(model, ch, skip=0.0):
     margin = gr.margin[use]
     has = np.isfinite(margin)
     feet = {}
+    slides = foot_slides(model, gr.t, ch["qpos"], gr.foot[:, :, 1] >= SLIP_LOAD_FRACTION * weight)
     for f, side in enumerate(C.SIDES):
         fz = gr.foot[:, f, 1]
         feet[side] = {"peak_fraction_of_weight": float(fz.max() / weight),
                       "mean_fraction_of_weight": float(fz.mean() / weight),
                       "peak_shear_fraction_of_weight": float(np.abs(gr.foot[:, f, 0]).max() / weight),
-                      "stance_share": float(np.mean(fz > STANCE_FRACTION * weight))}
+                      "stance_share": float(np.mean(fz > STANCE_FRACTION * weight)),
+                      "stances": len(slides[f]),
+                      "slide_max_m": float(np.abs(slides[f]).max()) if len(slides[f]) else 0.0,
+                      "slide_total_m": float(np.abs(slides[f]).sum())}
     pel = model.body("pelvis").id
     z_pel = model.body_pos[pel][2] + ch["qpos"][:, model.jnt_qposadr[model.joint("root_z").id]]
     stand = standing_pelvis_height(model)

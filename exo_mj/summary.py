@@ -128,7 +128,8 @@ def format_summary(s, out):
                      f"{gr['feet']['left']['peak_fraction_of_weight']:.2f} / "
                      f"{gr['feet']['right']['peak_fraction_of_weight']:.2f} x weight; pelvis >= "
                      f"{gr['pelvis_min_fraction_of_standing_height'] * 100:.0f} % of standing height; "
-                     f"other bodies on the floor: {', '.join(gr['other_contacts']['bodies']) or 'none'}")
+                     f"other bodies on the floor: {', '.join(gr['other_contacts']['bodies']) or 'none'}"
+                     f"{_slides(gr['feet'])}")
     if s["warnings"]:
         lines.append(f"  warnings: {s['warnings']}")
     lines.append(f"  results: {out}")
@@ -139,6 +140,14 @@ def _mm(metres):
     """``metres`` in mm with one decimal, without a "-0.0" for a margin of -1e-7 m (a ZMP on the polygon's edge)."""
     v = round(metres * 1e3, 1)
     return f"{v + 0.0 if v else 0.0:.1f}"
+
+
+def _slides(feet):
+    """"; feet slid up to L / R mm in one stance" (exo_mj.balance_analysis.foot_slides), or "" without it."""
+    if "slide_max_m" not in feet["left"]:
+        return ""
+    return (f"; feet slid up to {_mm(feet['left']['slide_max_m'])} / {_mm(feet['right']['slide_max_m'])} mm in one "
+            f"stance")
 
 
 def _near_edge(zmp):
