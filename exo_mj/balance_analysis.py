@@ -18,7 +18,7 @@ Definitions (sagittal model, flat floor at z = 0):
 * slide of a foot: the floor-level points of a foot (planar model) all move in x at v = x_o' - theta' z_o (x_o,
   z_o the foot body's origin, theta its pitch about +y): zero while it rolls on its heel or toe, the slip of the sole
   on the floor otherwise. Integrated over each stance (the foot carrying >= SLIP_LOAD_FRACTION of the weight), it is
-  the distance the foot slid in that stance. MuJoCo's friction is a soft constraint: a foot under a tangential load
+  the distance the foot slid in that stance: its range there is the excursion, its end value the net slide. MuJoCo's friction is a soft constraint: a foot under a tangential load
   creeps at a speed that grows with the load (docs/balance.md#the-feet-slide), which a shoe on a floor below its
   friction limit does not;
 * support polygon: the convex hull of the floor contact points of the feet (in x, the model is planar); margin:
@@ -232,7 +232,8 @@ def run_model(sc):
 
     payload = sc.body.payload
     return body.load_model(scn.resolve_path(sc.body.model), payload_kg=None if payload < 0 else payload,
-                           heel_support_m=sc.body.heel_support, fuse_static=True)
+                           heel_support_m=sc.body.heel_support, fuse_static=True,
+                           contact_impratio=sc.body.contact_impratio or None)
 
 
 def reactions_from_channels(model, ch):
@@ -251,12 +252,14 @@ def standing_pelvis_height(model):
 
 
 def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):
-    """The distance each foot slid on the floor in each of its stances (module docstring, "slide of a foot").
+    """How far each foot slid on the floor in each of its stances (module docstring, "slide of a foot").
 
     Args:
         model: the run's MjModel. t: (n,) sample times (s). qpos: (n, nq). loaded: (n, 2) bool, foot [left, right]
             on the floor and carrying. gap_s: stances closer than this (s) are joined.
-    Returns [left, right]: each an array of the net slide (m, + forward) of every stance, in time order.
+    Returns [left, right]: each an (n_stances, 2) array, per stance in time order the net slide (m, + forward) and
+    the excursion (m): the range of the slid distance within the stance (a foot that slid 8 mm back and 9 mm forward
+    has the excursion 17 mm and the net slide 1 mm).
     """
     d = mujoco.MjData(model)
     feet = _foot_bodies(model)
@@ -271,16 +274,21 @@ def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):
         pitch[i] = np.arctan2(d.xmat[feet, 2], d.xmat[feet, 0])  # rotation about +y of each foot frame
     out = []
     for f in range(2):
-        speed = np.gradient(x[:, f], t) - np.gradient(np.unwrap(pitch[:, f]), t) * z[:, f] if n > 1 else np.zeros(n)
+        th = np.unwrap(pitch[:, f])
         on = np.asarray(loaded[:, f], bool).copy()
         off = np.flatnonzero(np.diff(np.concatenate([[1], on.astype(int), [1]])))  # edges of the runs of False
         for a, b in zip(off[::2], off[1::2]):  # fill short gaps between two stances
             if 0 < a and b < n and t[b] - t[a - 1] < gap_s:
                 on[a:b] = True
         edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
-        # the trapezoidal rule over each stance's samples
-        out.append(np.array([float(0.5 * np.sum((speed[a + 1:b] + speed[a:b - 1]) * np.diff(t[a:b])))
-                             for a, b in zip(edges[::2], edges[1::2])]))
+        rows = []
+        for a, b in zip(edges[::2], edges[1::2]):
+            # the slid distance since the stance began: the integral of x_o' - theta' z_o dt is the origin's travel
+            # less the integral of z_o d theta (trapezoidal rule over the samples; exact for a pure translation)
+            turn = 0.5 * (z[a + 1:b, f] + z[a:b - 1, f]) * np.diff(th[a:b])
+            slid = x[a:b, f] - x[a, f] - np.concatenate([[0.0], np.cumsum(turn)])
+            rows.append((slid[-1], slid.max() - slid.min()))
+        out.append(np.array(rows).reshape(-1, 2))
     return out
 
 
@@ -304,8 +312,8 @@ def summarize(model, ch, skip=0.0):
                       "peak_shear_fraction_of_weight": float(np.abs(gr.foot[:, f, 0]).max() / weight),
                       "stance_share": float(np.mean(fz > STANCE_FRACTION * weight)),
                       "stances": len(slides[f]),
-                      "slide_max_m": float(np.abs(slides[f]).max()) if len(slides[f]) else 0.0,
-                      "slide_total_m": float(np.abs(slides[f]).sum())}
+                      "slide_max_m": float(slides[f][:, 1].max()) if len(slides[f]) else 0.0,
+                      "slide_net_max_m": float(np.abs(slides[f][:, 0]).max()) if len(slides[f]) else 0.0}
     pel = model.body("pelvis").id
     z_pel = model.body_pos[pel][2] + ch["qpos"][:, model.jnt_qposadr[model.joint("root_z").id]]
     stand = standing_pelvis_height(model)

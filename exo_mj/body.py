@@ -30,7 +30,7 @@ FOOT_GEOMS = ("left_foot_collision", "right_foot_collision")
 # ---------------------------------------------------------------------------------------------------------------
 # Loading
 # ---------------------------------------------------------------------------------------------------------------
-def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0):
+def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0, contact_impratio=None):
     """An editable :class:`mujoco.MjSpec` of ``path`` (default :data:`SCENE_PATH`) with the overrides applied.
 
     Args:
@@ -42,6 +42,10 @@ def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0
       heel_support_m: length (m) of a rigid heel extension added behind each exoskeleton foot plate (0: none).
         The paper's squat puts the centre of mass 0.32 m behind the ankles; a 0.35 m extension carries it the
         way the paper's analysis assumes (feet as the base), without a seat or a hand-hold.
+      contact_impratio: MuJoCo's ``option/impratio`` (None keeps the XML's, MuJoCo's default 1). With our
+        pyramidal cones MuJoCo divides the regularisation of every row of a contact's cone by it
+        (engine_core_constraint.c, ``mj_makeImpedance``): firmer friction (the creep of a loaded foot slows by that
+        factor) and a firmer normal response with it (docs/balance.md#the-feet-slide).
     """
     spec = _mujoco_call(path, mujoco.MjSpec.from_file, str(path or SCENE_PATH))
     needed = (PAYLOAD_GEOMS if payload_kg is not None else ()) + (FOOT_GEOMS if heel_support_m else ())
@@ -56,6 +60,10 @@ def load_spec(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0
             spec.geom(name).mass = 0.5 * payload_kg
     if heel_support_m:
         _add_heel_support(spec, heel_support_m)
+    if contact_impratio is not None:
+        if not contact_impratio > 0.0:
+            raise ValueError(f"contact_impratio must be > 0, got {contact_impratio}")
+        spec.option.impratio = contact_impratio
     if free_root:
         _make_free_root(spec)
     return spec
@@ -94,7 +102,8 @@ def _make_free_root(spec):
         key.qpos = np.concatenate([[x0 + x, 0.0, z0 + z], quat, q[3:]])
 
 
-def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0, fuse_static=False):
+def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.0, fuse_static=False,
+               contact_impratio=None):
     """Compile the scene (default :data:`SCENE_PATH`) into an :class:`mujoco.MjModel`.
 
     Args:
@@ -102,6 +111,7 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
       payload_kg: total payload in the hands (kg), None -> the XML default (see models/README.md).
       free_root: use a 6-DOF free root instead of the planar root_x/root_z/root_pitch.
       heel_support_m: rigid heel extension behind each foot plate, m (see :func:`load_spec`).
+      contact_impratio: MuJoCo's impratio, None: the XML's (see :func:`load_spec`).
       fuse_static: for simulation: fuse every body without joints (the per-category mass bodies) into its
         jointed parent, 12 bodies instead of 64, so each forward pass is ~1.5 us cheaper. The compiler derives the
         contact regularisation from ``body_invweight0``, which fusing changes (the jointed bodies carry no mass of
@@ -112,7 +122,8 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
     """
     from exo_mj import solve_cache
 
-    kw = dict(payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m)
+    kw = dict(payload_kg=payload_kg, free_root=free_root, heel_support_m=heel_support_m,
+              contact_impratio=contact_impratio)
     return solve_cache.compiled_model(path or SCENE_PATH, dict(kw, fuse_static=fuse_static),
                                       lambda: _compile_model(path, kw, fuse_static))
 
@@ -120,7 +131,8 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
 def _compile_model(path, kw, fuse_static):
     if fuse_static:
         return compile_fused(load_spec(path, **kw), path)
-    if kw["payload_kg"] is None and not kw["free_root"] and not kw["heel_support_m"]:
+    plain = kw["payload_kg"] is None and kw["contact_impratio"] is None
+    if plain and not kw["free_root"] and not kw["heel_support_m"]:
         return _mujoco_call(path, mujoco.MjModel.from_xml_path, str(path or SCENE_PATH))
     spec = load_spec(path, **kw)
     return _mujoco_call(path, spec.compile)

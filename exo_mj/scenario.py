@@ -88,6 +88,10 @@ class Body(_Section):
                          lo_open=False)
     heel_support: float = key(0.0, "m", 0.0, 0.6, "rigid heel extension behind each foot plate (0: none)",
                               lo_open=False)
+    contact_impratio: float = key(0.0, "1", 0.0, 100.0, "MuJoCo's impratio of the contacts (0: the model's own, "
+                                  "MuJoCo's default 1 in models/exo.xml): the regularisation of each pyramidal "
+                                  "cone's rows divided by it, firmer friction and normal; the creep of a loaded foot "
+                                  "slows by the factor (docs/balance.md#the-feet-slide)", lo_open=False)
 
 
 @dataclass(frozen=True)

@@ -48,12 +48,14 @@ def test_foot_slides_count_sliding_not_rolling(model):
     """The slide of a foot (balance_analysis.foot_slides): the standing body moved 10 mm forward along the floor
     slides both feet by exactly 10 mm; turned rigidly by 0.1 rad about a floor point, every floor-level point of the
     body moves only vertically (v_x = w (z - 0) = 0), so it rolls and slides by 0, also with the translation added
-    on top (then 10 mm again). A stance interrupted for less than SLIP_GAP_S is one stance, for longer two."""
+    on top (then 10 mm again); moved 10 mm forward and back, the net slide is 0 and the excursion 10 mm. A stance
+    interrupted for less than SLIP_GAP_S is one stance, for longer two."""
     q0 = body.keyframe_qpos(model, "standing")
     qa = {j: model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS}
     d = mujoco.MjData(model)
     t = np.arange(101) * 1e-3
-    s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])  # 0 -> 1 at rest at both ends
+    ramp = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])  # 0 -> 1 at rest at both ends
+    there_and_back = np.sin(np.pi * t / t[-1]) ** 2  # 0 -> 1 -> 0
 
     def point(q, body_id, local):
         d.qpos[:] = q
@@ -67,28 +69,30 @@ def test_foot_slides_count_sliding_not_rolling(model):
     P[2] = 0.0  # a floor point under the left sole
     local = d.xmat[foot].reshape(3, 3).T @ (P - d.xpos[foot])  # that point in the foot's frame
 
-    def motion_of(alpha, shift):
+    def motion_of(alpha, shift, s=ramp):
         qs = np.tile(q0, (len(t), 1))
         for i in range(len(t)):
-            qs[i, qa["root_pitch"]] += alpha * s[i]
+            qs[i, qa["root_pitch"]] += alpha * ramp[i]
             moved = point(qs[i], foot, local)  # where the turn took the floor point: bring it back, then shift
             qs[i, qa["root_x"]] += P[0] - moved[0] + shift * s[i]
             qs[i, qa["root_z"]] += P[2] - moved[2]
         return qs
 
     on = np.ones((len(t), 2), bool)
-    for alpha, shift in ((0.0, 0.01), (0.1, 0.0), (0.1, 0.01)):
-        slides = balance_analysis.foot_slides(model, t, motion_of(alpha, shift), on)
+    for alpha, shift, s, net, excursion in ((0.0, 0.01, ramp, 0.01, 0.01), (0.1, 0.0, ramp, 0.0, 0.0),
+                                            (0.1, 0.01, ramp, 0.01, 0.01), (0.0, 0.01, there_and_back, 0.0, 0.01)):
+        slides = balance_analysis.foot_slides(model, t, motion_of(alpha, shift, s), on)
         for f in range(2):
-            assert len(slides[f]) == 1
-            assert slides[f][0] == pytest.approx(shift, abs=1e-8), (alpha, shift, f)  # measured 1.2e-9
+            assert slides[f].shape == (1, 2)
+            # measured: 1.2e-9 m with the turn (the trapezoidal rule of z_o d theta), 0 without
+            np.testing.assert_allclose(slides[f][0], [net, excursion], rtol=0, atol=1e-8)
     qs = motion_of(0.0, 0.01)
     gap = on.copy()
     gap[40:60, 0] = False  # 20 ms off the floor: the same stance
     gap[10:80, 1] = False  # 70 ms: two stances
     left, right = balance_analysis.foot_slides(model, t, qs, gap)
-    assert len(left) == 1 and left[0] == pytest.approx(0.01, abs=1e-8)
-    assert len(right) == 2 and right.sum() < 0.01 - 1e-3  # the 70 ms off the floor did not count
+    assert left.shape == (1, 2) and left[0, 0] == pytest.approx(0.01, abs=1e-8)
+    assert right.shape == (2, 2) and right[:, 0].sum() < 0.01 - 1e-3  # the 70 ms off the floor did not count
 
 
 def test_zmp_of_the_spring_wrench():

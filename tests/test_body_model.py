@@ -333,3 +333,42 @@ def test_fused_simulation_model_has_the_same_dynamics():
     assert out[0][0] == out[1][0] > 0
     for a, b in zip(out[0][1:], out[1][1:]):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+
+
+def test_contact_impratio_reaches_the_model_and_slows_the_creep():
+    """[body] contact_impratio (docs/balance.md#the-feet-slide): 0 keeps the model's own (MuJoCo's 1), a value
+    reaches the model the ground analysis rebuilds (the run's loader makes the same call). The property it is there for, checked on
+    MuJoCo itself with our floor's solref and friction (an assumed internal, so it fails loudly if a release changes
+    it): a 20 kg box pushed sideways at 0.3 of its weight, below its friction limit, creeps at a steady speed, and
+    with pyramidal cones that speed and its sink both fall by the factor (measured: 0.930, 0.466, 0.233 mm/s at 1,
+    2, 4)."""
+    from exo_mj import balance_analysis
+    from exo_mj import scenario as scn
+
+    assert balance_analysis.run_model(scn.load("scenarios/walk.toml")).opt.impratio == 1.0
+    firm = scn.load("scenarios/walk.toml", ["body.contact_impratio=4.0"])
+    assert balance_analysis.run_model(firm).opt.impratio == 4.0
+    m0 = body.load_model()
+    floor = next(g for g in range(m0.ngeom) if m0.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE)
+    sr, fr = m0.geom_solref[floor], m0.geom_friction[floor]
+    assert m0.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    creep = []
+    for ratio in (1.0, 4.0):
+        xml = f"""<mujoco><option timestep="{m0.opt.timestep}" impratio="{ratio}"/><worldbody>
+          <geom type="plane" size="5 5 0.1" solref="{sr[0]} {sr[1]}" friction="{fr[0]} {fr[1]} {fr[2]}"/>
+          <body pos="0 0 0.05"><freejoint/><geom type="box" size="0.12 0.05 0.05" mass="20"
+            friction="{fr[0]} {fr[1]} {fr[2]}"/></body></worldbody></mujoco>"""
+        m = mujoco.MjModel.from_xml_string(xml)
+        d = mujoco.MjData(m)
+        for _ in range(2000):  # 1 s to settle on the floor
+            mujoco.mj_step(m, d)
+        d.xfrc_applied[1, 0] = 0.3 * 20.0 * 9.81
+        speed = []
+        for i in range(4000):
+            mujoco.mj_step(m, d)
+            if i >= 2000:
+                speed.append(d.qvel[0])
+        creep.append((np.mean(speed), 0.05 - d.qpos[2]))
+    (v1, s1), (v4, s4) = creep
+    assert 0.0 < v4 and v1 / v4 == pytest.approx(4.0, rel=1e-2)  # measured 3.993
+    assert 0.0 < s4 and s1 / s4 == pytest.approx(4.0, rel=1e-2)  # measured 3.99
