@@ -18,9 +18,9 @@ Definitions (sagittal model, flat floor at z = 0):
 * slide of a foot: the floor-level points of a foot (planar model) all move in x at v = x_o' - theta' z_o (x_o,
   z_o the foot body's origin, theta its pitch about +y): zero while it rolls on its heel or toe, the slip of the sole
   on the floor otherwise. Integrated over each stance (the foot carrying >= SLIP_LOAD_FRACTION of the weight), it is
-  the distance the foot slid in that stance: its range there is the excursion, its end value the net slide. MuJoCo's friction is a soft constraint: a foot under a tangential load
-  creeps at a speed that grows with the load (docs/balance.md#the-feet-slide), which a shoe on a floor below its
-  friction limit does not;
+  the distance the foot slid in that stance: its range there is the excursion, its end value the net slide.
+  MuJoCo's friction is a soft constraint: a foot under a tangential load creeps at a speed that grows with the load
+  (docs/balance.md#the-feet-slide), which a shoe on a floor below its friction limit does not;
 * support polygon: the convex hull of the floor contact points of the feet (in x, the model is planar); margin:
   the ZMP's distance to its nearest edge (m, negative outside). A margin near zero means a foot rotates about an
   edge (heel or toe rocker, or tipping).
