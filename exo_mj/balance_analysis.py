@@ -15,6 +15,7 @@ Definitions (sagittal model, flat floor at z = 0):
 * ZMP: the floor point about which the whole support wrench (ground + the world spring, where on) has no moment:
   the ZMP of the gravito-inertial wrench of the motion (Sardain and Bessonnet 2004, docs/sources.md#zmp). With the
   spring off it is the CoP; with the spring on it is where the feet alone would have to push for the same motion;
+  undefined (NaN) while that support carries less than ZMP_MIN_SUPPORT_FRACTION of the weight;
 * slide of a foot: the floor-level points of a foot (planar model) all move in x at v = x_o' - theta' z_o (x_o,
   z_o the foot body's origin, theta its pitch about +y): zero while it rolls on its heel or toe, the slip of the sole
   on the floor otherwise. Integrated over each stance (the foot carrying >= SLIP_LOAD_FRACTION of the weight), it is
@@ -41,6 +42,9 @@ from exo_mj import constants as C
 CONTACT_MIN_N = 1.0  # N, a contact point carrying less is not counted in the support polygon
 STANCE_FRACTION = 0.01  # a foot carrying more than 1 % of the weight is on the floor
 NEAR_EDGE_M = 0.01  # m, margin below which the ZMP counts as near the polygon edge
+ZMP_MIN_SUPPORT_FRACTION = 0.01  # the ZMP of a support (ground + spring) carrying under 1 % of the weight is left
+# undefined: the spring pulling down on a barely touching foot leaves a denominator of a few newtons and a "ZMP" metres
+# away (one spring-on walk reported a margin of -20.8 m)
 SLIP_LOAD_FRACTION = 0.1  # a foot carrying at least 10 % of the weight counts for the slide (lighter touches, a
 # toe leaving or a heel arriving, slide at almost no load and say nothing about the grip)
 SLIP_GAP_S = 0.05  # s, a stance interrupted for less than this is one stance (the load flickers about the threshold)
@@ -139,8 +143,13 @@ def _ground_reactions_compiled(model, t, qpos, forces, balance):
         else:  # the spring: a force (Fx, Fz) through the pitch hinge's anchor and a couple about +y
             fx_s, fz_s, my_s = applied[:, 0], applied[:, 1], applied[:, 2]
             m_s = anchor[:, 0] * fz_s - anchor[:, 1] * fx_s - my_s
-        zmp = np.where(fz_all + fz_s > CONTACT_MIN_N, (m_cop + m_s) / (fz_all + fz_s), np.nan)
+        zmp = np.where(fz_all + fz_s > _zmp_min_support(model), (m_cop + m_s) / (fz_all + fz_s), np.nan)
     return GroundReactions(np.asarray(t), foot, cop, zmp, hull, other, others)
+
+
+def _zmp_min_support(model):
+    """The least vertical support (N) with a defined ZMP: ZMP_MIN_SUPPORT_FRACTION of the model's weight."""
+    return ZMP_MIN_SUPPORT_FRACTION * float(model.body_mass.sum() * -model.opt.gravity[2])
 
 
 def _ordered_sum(a):
@@ -162,6 +171,7 @@ def _ground_reactions_python(model, t, qpos, forces, balance):
     foot_index = {b: f for f, b in enumerate(feet)}
     root_dofs = [model.jnt_dofadr[model.joint(j).id] for j in C.ROOT_JOINTS]
     pitch_jnt = model.joint("root_pitch").id
+    zmp_min = _zmp_min_support(model)
     foot = np.zeros((n, 2, 2))
     cop = np.full(n, np.nan)
     zmp = np.full(n, np.nan)
@@ -221,7 +231,7 @@ def _ground_reactions_python(model, t, qpos, forces, balance):
             xs, _, zs = d.xanchor[pitch_jnt]
             fx_s, fz_s, my_s = balance[k]
             m_s = xs * fz_s - zs * fx_s - my_s
-        if fz_all + fz_s > CONTACT_MIN_N:
+        if fz_all + fz_s > zmp_min:
             zmp[k] = (m_cop + m_s) / (fz_all + fz_s)
     return GroundReactions(np.asarray(t), foot, cop, zmp, hull, other, sorted(others))
 

@@ -95,6 +95,33 @@ def test_foot_slides_count_sliding_not_rolling(model):
     assert right.shape == (2, 2) and right[:, 0].sum() < 0.01 - 1e-3  # the 70 ms off the floor did not count
 
 
+def test_zmp_is_undefined_while_the_support_carries_almost_nothing(model):
+    """The body held 0.1 m above the floor by the spring alone (no contact): a spring carrying 100 N puts the ZMP
+    under the pitch hinge's anchor (its force acts there; no couple, no x force), in both twins; carrying 5 N (under
+    ZMP_MIN_SUPPORT_FRACTION of the weight: a denominator like the one that once gave a margin of -20.8 m) it is
+    NaN."""
+    q = body.keyframe_qpos(model, "walk_start")
+    q[model.jnt_qposadr[model.joint("root_z").id]] += 0.1
+    qs = np.tile(q, (3, 1))
+    t = np.array([0.0, 1e-3, 2e-3])
+    forces = np.zeros((3, 10))
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    xs = d.xanchor[model.joint("root_pitch").id][0]
+    weight = model.body_mass.sum() * 9.81
+    assert 5.0 < balance_analysis.ZMP_MIN_SUPPORT_FRACTION * weight < 100.0
+    for carried, defined in ((100.0, True), (5.0, False)):
+        spring = np.tile([0.0, carried, 0.0], (3, 1))
+        for compiled in (True, False):
+            gr = balance_analysis.ground_reactions(model, t, qs, forces, spring, compiled=compiled)
+            assert np.all(gr.foot == 0.0) and np.isnan(gr.hull[1]).all()
+            if defined:
+                assert gr.zmp_x[1] == pytest.approx(xs, abs=1e-12), compiled
+            else:
+                assert np.isnan(gr.zmp_x[1]), compiled
+
+
 def test_zmp_of_the_spring_wrench():
     """ZMP with a world spring: the floor point where ground + spring wrench have no moment (a hand computation)."""
     # one contact at x = 0.1 carrying 1000 N; a spring pushing 100 N forward at 1 m height and 50 N up, no couple:
