@@ -338,7 +338,9 @@ class HydraulicSystem:
 
     def evaluate(self, t=None, y=None):
         """dy/dt, drive outputs O (n, NO) and global outputs OG at (t, y); copies."""
-        y = self.y if y is None else np.asarray(y, dtype=float)
+        # contiguous, as every compiled caller passes it: a strided y would compile a second specialisation of the
+        # right-hand side (~15 s; scipy's finite-difference Jacobians hand over columns of a matrix)
+        y = self.y if y is None else np.ascontiguousarray(y, dtype=float)
         t = self.t if t is None else t
         dydt = np.zeros(self.nstate)
         O = np.zeros((self.n, M.NO))
@@ -353,6 +355,7 @@ class HydraulicSystem:
         OG = np.zeros(M.NOG)
 
         def f(t, y):
+            y = np.ascontiguousarray(y, dtype=float)  # see evaluate: one compiled specialisation
             dydt = np.empty_like(y)
             model.rhs(t, y, G, S, D, U, A, dydt, O, OG)
             return dydt
