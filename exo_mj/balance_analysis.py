@@ -147,9 +147,14 @@ def _ground_reactions_compiled(model, t, qpos, forces, balance):
     return GroundReactions(np.asarray(t), foot, cop, zmp, hull, other, others)
 
 
+def weight(model):
+    """The model's whole weight (N): its mass times the magnitude of its gravity."""
+    return float(model.body_mass.sum() * -model.opt.gravity[2])
+
+
 def _zmp_min_support(model):
     """The least vertical support (N) with a defined ZMP: ZMP_MIN_SUPPORT_FRACTION of the model's weight."""
-    return ZMP_MIN_SUPPORT_FRACTION * float(model.body_mass.sum() * -model.opt.gravity[2])
+    return ZMP_MIN_SUPPORT_FRACTION * weight(model)
 
 
 def _ordered_sum(a):
@@ -240,10 +245,7 @@ def run_model(sc):
     """The MjModel a body-driven scenario ``sc`` simulates (same loader as the run)."""
     from exo_mj import scenario as scn
 
-    payload = sc.body.payload
-    return body.load_model(scn.resolve_path(sc.body.model), payload_kg=None if payload < 0 else payload,
-                           heel_support_m=sc.body.heel_support, fuse_static=True,
-                           contact_impratio=sc.body.contact_impratio or None)
+    return body.load_run_model(scn.resolve_path(sc.body.model), sc.body)
 
 
 def reactions_from_channels(model, ch):
@@ -271,20 +273,19 @@ def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):
     the excursion (m): the range of the slid distance within the stance (a foot that slid 8 mm back and 9 mm forward
     has the excursion 17 mm and the net slide 1 mm).
     """
-    d = mujoco.MjData(model)
+    from exo_mj import motion
+
     feet = _foot_bodies(model)
+    qpos = np.asarray(qpos, float)
     n = len(t)
-    x = np.empty((n, 2))
-    z = np.empty((n, 2))
-    pitch = np.empty((n, 2))
-    for i, q in enumerate(qpos):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(model, d)
-        x[i], z[i] = d.xpos[feet, 0], d.xpos[feet, 2]
-        pitch[i] = np.arctan2(d.xmat[feet, 2], d.xmat[feet, 0])  # rotation about +y of each foot frame
+    # the feet's world pitch and origin for all samples at once (the planar chain of motion._Planar, root at 0)
+    ang, pos = motion._Planar(model).frames(qpos)
+    pelvis = model.body_pos[model.body("pelvis").id]
+    x = pos[:, feet, 0] + (qpos[:, model.jnt_qposadr[model.joint("root_x").id]] + pelvis[0])[:, None]
+    z = pos[:, feet, 1] + (qpos[:, model.jnt_qposadr[model.joint("root_z").id]] + pelvis[2])[:, None]
     out = []
     for f in range(2):
-        th = np.unwrap(pitch[:, f])
+        th = ang[:, feet[f]]
         on = np.asarray(loaded[:, f], bool).copy()
         off = np.flatnonzero(np.diff(np.concatenate([[1], on.astype(int), [1]])))  # edges of the runs of False
         for a, b in zip(off[::2], off[1::2]):  # fill short gaps between two stances
@@ -309,18 +310,18 @@ def summarize(model, ch, skip=0.0):
     of the ZMP statistics (the start-up transient, like the tracking metrics).
     """
     gr = reactions_from_channels(model, ch)
-    weight = float(model.body_mass.sum() * -model.opt.gravity[2])
+    w = weight(model)
     use = gr.t >= skip
     margin = gr.margin[use]
     has = np.isfinite(margin)
     feet = {}
-    slides = foot_slides(model, gr.t, ch["qpos"], gr.foot[:, :, 1] >= SLIP_LOAD_FRACTION * weight)
+    slides = foot_slides(model, gr.t, ch["qpos"], gr.foot[:, :, 1] >= SLIP_LOAD_FRACTION * w)
     for f, side in enumerate(C.SIDES):
         fz = gr.foot[:, f, 1]
-        feet[side] = {"peak_fraction_of_weight": float(fz.max() / weight),
-                      "mean_fraction_of_weight": float(fz.mean() / weight),
-                      "peak_shear_fraction_of_weight": float(np.abs(gr.foot[:, f, 0]).max() / weight),
-                      "stance_share": float(np.mean(fz > STANCE_FRACTION * weight)),
+        feet[side] = {"peak_fraction_of_weight": float(fz.max() / w),
+                      "mean_fraction_of_weight": float(fz.mean() / w),
+                      "peak_shear_fraction_of_weight": float(np.abs(gr.foot[:, f, 0]).max() / w),
+                      "stance_share": float(np.mean(fz > STANCE_FRACTION * w)),
                       "stances": len(slides[f]),
                       "slide_max_m": float(slides[f][:, 1].max()) if len(slides[f]) else 0.0,
                       "slide_net_max_m": float(np.abs(slides[f][:, 0]).max()) if len(slides[f]) else 0.0}
@@ -337,7 +338,7 @@ def summarize(model, ch, skip=0.0):
         "feet": feet,
         "other_contacts": {"bodies": gr.other_bodies, "peak_force_N": float(gr.other.max()),
                            "share_of_time": float(np.mean(gr.other > CONTACT_MIN_N))},
-        "vertical_support_mean_fraction_of_weight": float(gr.foot[:, :, 1].sum(axis=1).mean() / weight),
+        "vertical_support_mean_fraction_of_weight": float(gr.foot[:, :, 1].sum(axis=1).mean() / w),
         "pelvis_min_fraction_of_standing_height": float(z_pel.min() / stand),
         "method": "contact forces recomputed by mj_forward from the saved qpos (qvel by central differences) and "
                   "the recorded cylinder forces and spring wrench",

@@ -154,7 +154,7 @@ def ground_figure(run, path):
 
     model = balance_analysis.run_model(scn.load(run.path / "scenario.toml"))
     gr = balance_analysis.reactions_from_channels(model, dict(run.channels, qpos=run.qpos))
-    w = float(model.body_mass.sum() * -model.opt.gravity[2])
+    w = balance_analysis.weight(model)
     fig = Figure(figsize=(10, 4.2), dpi=100)
     ax = fig.add_subplot(2, 1, 1)
     for f, side in enumerate(("left", "right")):

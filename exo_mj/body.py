@@ -128,6 +128,15 @@ def load_model(path=None, *, payload_kg=None, free_root=False, heel_support_m=0.
                                       lambda: _compile_model(path, kw, fuse_static))
 
 
+def load_run_model(path, section):
+    """The simulation model (static bodies fused) of a scenario's ``[body]`` section (exo_mj.scenario.Body) at the
+    MJCF ``path``: the one mapping of its keys, for the run and for the analyses that rebuild its model (payload -1
+    and contact_impratio 0 keep the XML's values)."""
+    return load_model(path, payload_kg=None if section.payload < 0 else section.payload,
+                      heel_support_m=section.heel_support, fuse_static=True,
+                      contact_impratio=section.contact_impratio or None)
+
+
 def _compile_model(path, kw, fuse_static):
     if fuse_static:
         return compile_fused(load_spec(path, **kw), path)

@@ -336,8 +336,8 @@ def test_fused_simulation_model_has_the_same_dynamics():
 
 
 def test_contact_impratio_reaches_the_model_and_slows_the_creep():
-    """[body] contact_impratio (docs/balance.md#the-feet-slide): 0 keeps the model's own (MuJoCo's 1), a value
-    reaches the model the ground analysis rebuilds (the run's loader makes the same call). The property it is there
+    """[body] contact_impratio (docs/balance.md#the-feet-slide): 0 keeps the model's own (MuJoCo's 1), a value reaches
+    the model of the run's loader (body.load_run_model), which the ground analysis rebuilds. The property it is there
     for, checked on MuJoCo itself with our floor's solref and friction (an assumed internal, so it fails loudly if a
     release changes it): a 20 kg box pushed sideways at 0.3 of its weight, below its friction limit, creeps at a
     steady speed, and with pyramidal cones that speed and its sink both fall by the factor (measured: 0.930, 0.466,

@@ -31,10 +31,7 @@ def build_body_simulation(sc, stepping="auto"):
     if s.integrator == "merson":
         raise InputError(sc.source, "sim.integrator", "body-driven runs use a fixed-step method: allowed rosw, rk4 "
                          "(merson is for the prescribed-load paper modes)")
-    payload = sc.body.payload
-    model = body.load_model(model_path, payload_kg=None if payload < 0 else payload,
-                            heel_support_m=sc.body.heel_support, fuse_static=True,
-                            contact_impratio=sc.body.contact_impratio or None)
+    model = body.load_run_model(model_path, sc.body)
     body.require_exoskeleton(model, model_path)
     dt = s.body_timestep
     # the sampled reference through the solve cache (on disk, and kept by a study worker)
