@@ -66,6 +66,8 @@ class CoupledSimulation:
             the model allows it, else "fd").
         integrator: hydraulic fixed-step method, "rosw" (ROS34PW2, default) or "rk4" (see ``HydraulicSystem.step``).
         jacobian_refresh: largest age (s) of the hydraulics' block Jacobian (Rosenbrock-W), None: its default.
+        step_tolerance: the hydraulics' step-size choice (Rosenbrock-W; ``HydraulicSystem.step_tolerance``): 0 (here
+            the default) always sub-steps of h; the scenario's default is 1e-3.
         valve_type: the drives' servo valve, a key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES`.
         stepping: "auto" (default: the compiled loop of :mod:`exo_mj.fast_loop` where it supports the run, else
             the Python step, reason in ``stepping_reason``), "fast" (the compiled loop, ValueError where it cannot)
@@ -85,7 +87,7 @@ class CoupledSimulation:
     def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
                  balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None,
                  mobility_interval=4, mobility_method="auto", integrator="rosw", jacobian_refresh=None,
-                 valve_type="nozzle_flapper", stepping="auto"):
+                 valve_type="nozzle_flapper", stepping="auto", step_tolerance=0.0):
         self.model = model
         model.opt.timestep = dt
         self.data = mujoco.MjData(model)
@@ -111,6 +113,7 @@ class CoupledSimulation:
         self._couple = coupling == "mobility"
         if jacobian_refresh is not None:
             self.hs.jacobian_refresh = jacobian_refresh
+        self.hs.step_tolerance = float(step_tolerance)
         # MuJoCo's tendon limits are the end stops in the coupled mode
         self.hs.D[:, M.D_KSTOP] = 0.0
         self.hs.D[:, M.D_BSTOP] = 0.0

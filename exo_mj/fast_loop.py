@@ -30,7 +30,7 @@ from exo_mj import mjc
 from exo_mj.hydraulics.pressure_control import LoadSensing, control_step, required_body
 from exo_mj.hydraulics.model import borrowed
 from exo_mj.hydraulics.rk import advance_rk4
-from exo_mj.hydraulics.rosw import ROSW_GAMMA, advance_rosw, block_jacobian, invert_w, makeup_switched
+from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired, block_jacobian, invert_ws, makeup_switched
 from exo_mj.recorder import record_body_sample
 
 mjc.load()  # the symbols must be visible before the loop compiles or loads from the cache
@@ -44,8 +44,8 @@ _mj_checkAcc = mjc.external("mj_checkAcc")
 # integer state / settings (iv) and float state / settings (fv) of run_chunk
 (I_STEPS, I_CLIPS, I_HAVE_PREV, I_JREF, I_STEP, I_NTOTAL, I_EVERY, I_RECK, I_BAD, I_COUPLE, I_INTERVAL, I_INTEG,
  I_NSUB, I_LAW, I_AHEAD, I_REFLAST, I_STAGE_VEL, I_LAWSTEPS, I_FB, I_NV, I_MKUP, NI) = range(22)
-(F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, F_PRABOVE,
- NF) = range(13)
+(F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, F_PRABOVE, F_STEPTOL,
+ NF) = range(14)
 # return codes
 OK, HYD_DIVERGED, BODY_NONFINITE, OUT_OF_BOUNDS, LAYOUT_ERROR = range(5)
 
@@ -141,7 +141,8 @@ def _mobility(adr, mjv, efc, sa, iv, fv):
 def _hydraulics(ha, iv, fv):
     """All hydraulic sub-steps of one body step (as HydraulicSystem.step_rosw / step_rk4). Returns the code."""
     (y, U, hA, S, G, D, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply,
-     tmp, f0, yp, fp, fd_scale, jac_pump, jac_drive, mk_idx, mk_open) = ha
+     tmp, f0, yp, fp, fd_scale, jac_pump, jac_drive, mk_idx, mk_open, winv_pump2, winv_drive2, O0, OG0, inv_scale,
+     step_stats) = ha
     # views without reference counts for the kernels below (model.borrowed: ~70 atomic count updates per body step
     # fewer); ha holds the arrays
     y, U, hA, S, G, D, work, O, OG, avg, avg_g = (borrowed(y), borrowed(U), borrowed(hA), borrowed(S), borrowed(G),
@@ -157,12 +158,18 @@ def _hydraulics(ha, iv, fv):
             fv[F_JACT] = -np.inf  # refresh now (an open valve is a stiff path W must contain)
         if fv[F_ROSWH] != h or abs(fv[F_HT] - fv[F_JACT]) >= fv[F_JREFRESH] * (1.0 - 1e-9):
             block_jacobian(fv[F_HT], y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
-            invert_w(ROSW_GAMMA * h, jac_pump, jac_drive, winv_pump, winv_drive)
+            invert_ws(h, jac_pump, jac_drive, winv_pump, winv_drive, winv_pump2, winv_drive2)
             fv[F_ROSWH] = h
             fv[F_JACT] = fv[F_HT]
             iv[I_JREF] += 1
-        t_new, code = advance_rosw(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g, ledger_d,
-                                   ledger_g, clamps, winv_pump, winv_drive, jac_supply, tmp)
+        if fv[F_STEPTOL] > 0.0 and nsub >= 2:
+            t_new, code = advance_rosw_paired(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g,
+                                              ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply, tmp,
+                                              winv_pump2, winv_drive2, O0, OG0, inv_scale, fv[F_STEPTOL],
+                                              step_stats)
+        else:
+            t_new, code = advance_rosw(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g, ledger_d,
+                                       ledger_g, clamps, winv_pump, winv_drive, jac_supply, tmp)
     else:
         t_new, code = advance_rk4(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g, ledger_d, ledger_g,
                                   clamps)
@@ -374,8 +381,9 @@ class FastStepper:
         f0, yp, fp = hs._jac_scratch
         self.ha = (hs.y, hs.U, hs.A, hs.S, hs.G, hs.D, hs.work, hs.O, hs.OG, hs.avg, hs.avg_g, hs.ledger_d,
                    hs.ledger_g, hs.clamps, hs._winv_pump, hs._winv_drive, hs.jac_supply, hs._tmp, f0, yp, fp,
-                   hs._fd_scale, hs.jac_pump, hs.jac_drive, hs._mk_idx, hs._mk_open.copy())
-        self._mk_open = self.ha[-1]
+                   hs._fd_scale, hs.jac_pump, hs.jac_drive, hs._mk_idx, hs._mk_open.copy(), hs._winv_pump2,
+                   hs._winv_drive2, hs._O0, hs._OG0, hs._inv_scale, hs.step_stats)
+        self._mk_open = self.ha[25]
         law = sim.pressure_law
         if law is not None:
             self.law = (law.par, law.state, law.geometry, law._body[0])
@@ -426,6 +434,7 @@ class FastStepper:
         fv[F_JACT] = hs._jac_time
         fv[F_ROSWH] = math.nan if hs._rosw_h is None else hs._rosw_h
         fv[F_JREFRESH] = hs.jacobian_refresh
+        fv[F_STEPTOL] = hs.step_tolerance
         self._mk_open[:] = hs._mk_open
         law = s.pressure_law
         if law is not None:

@@ -140,6 +140,11 @@ class Sim(_Section):
     integrator: str = key("rosw", doc="hydraulic integrator: rosw = Rosenbrock-W ROS34PW2 with a block Jacobian "
                           "(default), rk4 = classical RK4, merson = adaptive RK-Merson (the paper's)",
                           choices=_integrator_names)
+    step_tolerance: float = key(3e-4, "-", 0.0, 0.1, "rosw: a pair of sub-steps is one step of twice the sub-step "
+                                "where ROS34PW2's embedded error estimate is at most this fraction of the natural "
+                                "scale of every state that carries the load, else two sub-steps (0: always the "
+                                "sub-steps). 3e-4 keeps the stand-up and the walk as close to RK4 at 31 us as the "
+                                "sub-steps alone (docs/integrators.md)", lo_open=False)
     jacobian_refresh: float = key(1.6e-2, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian (8 or 16 ms: "
                                   "the stand-up and walk agree within 1e-5 of range)")
     merson_rtol: float = key(1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance")

@@ -55,6 +55,7 @@ def summarize(sc, mode, result, wall, status):
         "body_timestep_s": sc.sim.body_timestep if info.get("model") else None,
         "hydraulic_substep_s": sc.sim.hydraulic_substep, "hydraulic_integrator": sc.sim.integrator,
         "jacobian_refresh_s": sc.sim.jacobian_refresh if sc.sim.integrator == "rosw" else None,
+        "hydraulic_steps": _hydraulic_steps(sc, hs),
         "mobility_method": info.get("mobility_method"),
         "hydraulic_states": info["hydraulic_states"], "fidelity": sc.sim.fidelity,
         "coupling": sc.sim.coupling if info.get("model") else "prescribed loads (rods as ODE states)",
@@ -97,6 +98,17 @@ def summarize(sc, mode, result, wall, status):
             summary["divergence"] = {"time_s": exc.time_s, "state": exc.state, "drive": exc.drive,
                                      "value": exc.value, "reason": exc.reason}
     return summary
+
+
+def _hydraulic_steps(sc, hs):
+    """The ROS34PW2 steps of the recorded run (sim.step_tolerance): how many of one sub-step and of two, and the
+    trials of two rejected by the error estimate; None for the other integrators."""
+    if sc.sim.integrator != "rosw":
+        return None
+    single, double, rejected = (int(v) for v in hs.step_stats)
+    return {"step_tolerance": sc.sim.step_tolerance, "single_substep": single, "double_substep": double,
+            "rejected_double": rejected,
+            "share_of_time_in_double_steps": 2 * double / (single + 2 * double) if single + double else None}
 
 
 def format_summary(s, out):

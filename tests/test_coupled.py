@@ -67,6 +67,29 @@ def test_energy_ledger_closes_and_pump_energy_is_p_times_q(standup_run):
     assert 0 < summary["efficiency"]["positive_work"] < summary["efficiency"]["absolute_work"] < 1
 
 
+def test_step_size_choice_agrees_with_the_sub_steps(standup_run):
+    """The default stepping (sim.step_tolerance = 3e-4: one 500 us hydraulic step per body step where the embedded
+    estimate allows, here every one) against the sub-steps alone (0, the stepping before), over the whole stand-up:
+    every recorded channel within 1e-3 RMS of its range (measured: worst 1.9e-4, the ankle valves' currents; the
+    largest single difference 1.5e-3 of range, the hip torques). The summary counts the steps."""
+    summary, run = standup_run
+    steps = summary["hydraulic_steps"]
+    assert steps["step_tolerance"] == 3e-4 and steps["double_substep"] > 0.9 * 6000
+    rec, hs, info, err = simulate_body(_scenario("sim.step_tolerance=0.0"))
+    assert err is None and hs.step_stats.sum() == 0
+    fixed = rec.channels()
+    compared = 0
+    np.testing.assert_array_equal(run.time, fixed["time"])
+    for key, now in run.channels.items():
+        ref = fixed[key]
+        rng = np.ptp(ref)
+        if key == "time" or rng == 0.0:
+            continue
+        assert np.sqrt(np.mean((now - ref) ** 2)) < 1e-3 * rng, key
+        compared += 1
+    assert compared > 100
+
+
 def test_start_from_the_static_loads(standup_run):
     """After the equilibrium start and settling, the big static loads (knees, ankles) are those of the squat's
     statics (feet as the base, exo_mj.body.static_joint_torques) within 10 %."""

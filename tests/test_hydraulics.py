@@ -267,11 +267,14 @@ def test_rosw_amplification_is_the_tableau_stability_function():
     assert abs(rosw_amplification(np.array([[-2.0e4]]), np.zeros((1, 1)), 1e-3)[0, 0]) > 1.0
 
 
-def test_energy_ledger_closes_on_paper_standup_loads():
+@pytest.mark.parametrize("step_tolerance", [0.0, 3e-4])
+def test_energy_ledger_closes_on_paper_standup_loads(step_tolerance):
     """3 s of the paper's stand-up: constant Table-3 loads, sinusoidal references, books close to round-off
     (measured 1.6e-15 of the pump energy; 1e-10 allows the sum of 3000 steps' rounding, and fails for any dropped
-    or mis-weighted term: the smallest, leakage, is 4e-3) with the production integrator, ROS34PW2 at 250 us."""
+    or mis-weighted term: the smallest, leakage, is 4e-3) with the production integrator, ROS34PW2 at 250 us,
+    on the sub-steps alone and with the step-size choice (its double steps' outputs on their own end points)."""
     hs, strokes, z0 = _held_at_table3(0.2)
+    hs.step_tolerance = step_tolerance
     amp = 0.3 * strokes
     hs.set_reference(hs.U[:, M.U_C0] + amp, amp=amp, omega=2 * math.pi / 3.0, phase=-math.pi / 2, t0=0.0)
     hs.reset_ledger()
@@ -281,6 +284,7 @@ def test_energy_ledger_closes_on_paper_standup_loads():
     books = hs.ledger()
     assert books["pump_energy"] > 0
     assert abs(books["relative_residual"]) < 1e-10
+    assert (hs.step_stats[1] > 0) == (step_tolerance > 0)  # double steps taken where the choice is on
     # the compression term integrates to the change of V p^2 / (2 beta) up to the moving-wall correction
     assert books["compression_storage"] == pytest.approx(hs.stored_energy() - e0, abs=0.02 * books["pump_energy"])
     # every cylinder traced its reference
@@ -429,3 +433,60 @@ def test_block_inverse_of_w_is_the_inverse():
     w2 = w.copy()
     w2[0, -1] = 1e-3  # a pump row seeing a drive state: not block-triangular any more
     np.testing.assert_array_equal(_inverse_pump_first(w2, mask), np.linalg.inv(w2))
+
+
+def test_ros34pw2_embedded_pair_orders_and_stiff_limits():
+    """The error estimate's pair (Rang & Angermann 2005; PETSc's RA34PW2 and MATLODE carry the same numbers): the
+    main weights meet the Rosenbrock order conditions to order 3, the embedded ones to order 2 and not 3 (Hairer-
+    Wanner IV.7, Table 7.1, with beta'_i the off-diagonal row sums of alpha + Gamma); the main method is L-stable,
+    R(-inf) = 0, the embedded one is not, R^(-inf) = -0.478: why the estimate leaves out the stiff pilot stage
+    (HydraulicSystem.error_weights)."""
+    g, A = M.ROSW_GAMMA, M.ROSW_ALPHA
+    Bp = A + M.ROSW_GAMMAS - g * np.eye(4)
+    bp, a = Bp.sum(axis=1), A.sum(axis=1)
+
+    def conditions(b):
+        return np.array([b.sum() - 1, b @ bp - (0.5 - g), b @ a ** 2 - 1 / 3, b @ Bp @ bp - (1 / 6 - g + g * g)])
+
+    from exo_mj.hydraulics import rosw
+    assert np.abs(conditions(M.ROSW_B)).max() < 1e-15
+    assert np.abs(conditions(rosw.ROSW_BHAT)[:2]).max() < 1e-15
+    assert np.abs(conditions(rosw.ROSW_BHAT)[2:]).min() > 0.03  # order 2 only: the difference estimates the error
+    beta = A + M.ROSW_GAMMAS
+
+    def R(b, z):
+        return 1 + z * b @ np.linalg.solve(np.eye(4) - z * beta, np.ones(4))
+
+    assert abs(R(M.ROSW_B, -1e9)) < 1e-6
+    assert R(rosw.ROSW_BHAT, -1e9) == pytest.approx(-0.47835, abs=1e-4)
+    np.testing.assert_allclose(rosw.ROSW_E, (M.ROSW_B - rosw.ROSW_BHAT) @ np.linalg.inv(M.ROSW_GAMMAS))
+
+
+def test_step_size_choice_takes_double_steps_and_falls_back_to_the_sub_steps():
+    """step_tolerance > 0: each pair of 250 us sub-steps is one 500 us step where the embedded estimate allows.
+    On the knee transient (ramp + 8 Hz sine) the default 3e-4 spends 73 % of the time in double steps (108 of 400
+    pairs rejected) and stays as close to Radau as the sub-steps (both 3.9e-3 of range, the spool); a tolerance no
+    estimate meets rejects every trial and gives the sub-steps' trajectory (to round-off: only the outputs'
+    trapezoidal sums are added in another order)."""
+    ref_sys = _transient_system()
+    f = ref_sys.rhs_function()
+    times = np.arange(1, 201) * 1e-3
+    sol = solve_ivp(f, (0.0, 0.2), ref_sys.y.copy(), method="Radau", rtol=1e-9,
+                    atol=ref_sys.default_atol() * 1e-2, t_eval=times)
+    b = ref_sys.drive_index(0, 0)
+    radau = np.array([(ref_sys.evaluate(times[k], sol.y[:, k])[1][0, M.O_FNET], *sol.y[[b + M.PA, b + M.PB, M.PS,
+                                                                                         b + M.XS], k])
+                      for k in range(len(times))])
+    runs = {}
+    for tol in (0.0, 3e-4, 1e-14):
+        hs = _transient_system()
+        hs.step_tolerance = tol
+        runs[tol] = (_record(hs, lambda s, dt: s.step_rosw(dt, 250e-6)), hs.step_stats.copy(), hs.y.copy())
+    fixed, default, never = runs[0.0], runs[3e-4], runs[1e-14]
+    assert fixed[1].sum() == 0  # the fixed sub-steps count nothing
+    single, double, rejected = default[1]
+    assert 2 * double / (single + 2 * double) > 0.5 and rejected > 0
+    assert _normalised_error(default[0], radau) < 1.2 * _normalised_error(fixed[0], radau) + 1e-4
+    assert list(never[1]) == [800, 0, 400]  # 0.2 s: 400 pairs, every trial rejected, 800 sub-steps
+    np.testing.assert_allclose(never[2], fixed[2], rtol=1e-12, atol=1e-12 * np.abs(fixed[2]).max())
+    np.testing.assert_allclose(never[0], fixed[0], rtol=1e-10, atol=1e-9)

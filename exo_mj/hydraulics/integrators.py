@@ -18,7 +18,7 @@ to :data:`INTEGRATORS`; the scenario's ``sim.integrator`` then accepts its name.
 from __future__ import annotations
 
 from exo_mj.hydraulics.rk import advance_merson, advance_rk4
-from exo_mj.hydraulics.rosw import advance_rosw
+from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired
 
 
 class _FixedStep:
@@ -71,7 +71,9 @@ class RosenbrockW(_FixedStep):
 
     Settings: jacobian_refresh: largest age (s) of the block Jacobian (None: the system's ``jacobian_refresh``).
     The Jacobian (kept by the system, see ``HydraulicSystem.refresh_jacobian``) is also refreshed whenever the
-    sub-step differs from the one its W was built for.
+    sub-step differs from the one its W was built for. Where the system's ``step_tolerance`` is positive, each pair
+    of sub-steps is one step of twice the sub-step where the embedded error estimate allows
+    (:func:`~exo_mj.hydraulics.rosw.advance_rosw_paired`; the counts in ``system.step_stats``).
     """
 
     name = "rosw"
@@ -83,13 +85,18 @@ class RosenbrockW(_FixedStep):
         # the arrays advance_rosw works on after (t, y, h, nsub), in its argument order
         self._arrays = (s.G, s.S, s.D, s.U, s.A, s.work, s.O, s.OG, s.avg, s.avg_g, s.ledger_d, s.ledger_g,
                         s.clamps, s._winv_pump, s._winv_drive, s.jac_supply, s._tmp)
+        self._paired = (s._winv_pump2, s._winv_drive2, s._O0, s._OG0, s._inv_scale)
 
     def advance(self, dt):
         s = self.system
         nsub, h = self._split(dt)
         if s._rosw_h != h or abs(s.t - s._jac_time) >= self.jacobian_refresh * (1.0 - 1e-9):
             s.refresh_jacobian(h)
-        t_new, code = advance_rosw(s.t, s.y, h, nsub, *self._arrays)
+        if s.step_tolerance > 0.0 and nsub >= 2:
+            t_new, code = advance_rosw_paired(s.t, s.y, h, nsub, *self._arrays, *self._paired, s.step_tolerance,
+                                              s.step_stats)
+        else:
+            t_new, code = advance_rosw(s.t, s.y, h, nsub, *self._arrays)
         if code != 0:
             s._raise_diverged(t_new)
         s.t = t_new

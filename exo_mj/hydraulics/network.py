@@ -195,7 +195,7 @@ class HydraulicSystem:
         self.y = np.zeros(self.nstate)
         self.t = 0.0
         # scratch and accumulators, allocated once
-        self.work = np.zeros((6, self.nstate))
+        self.work = np.zeros((8, self.nstate))
         self.O = np.zeros((self.n, M.NO))
         self.OG = np.zeros(M.NOG)
         self.O4 = np.zeros((self.n, M.NO))
@@ -213,6 +213,14 @@ class HydraulicSystem:
         self.jac_supply = np.zeros((n, M.NDRV))
         self._winv_pump = np.zeros((M.NPUMP, M.NPUMP))
         self._winv_drive = np.zeros(rosw.winv_drive_size(n))  # the drive blocks' inverses in lanes (rosw.WX_*)
+        # the step-size choice (rosw.advance_rosw_paired): W^-1 for steps of 2h, the outputs at a step's start, the
+        # counts of the steps taken (rosw.ST_*); step_tolerance 0: always sub-steps of h (the scenario sets it)
+        self._winv_pump2 = np.zeros((M.NPUMP, M.NPUMP))
+        self._winv_drive2 = np.zeros(rosw.winv_drive_size(n))
+        self._O0 = np.zeros((n, M.NO))
+        self._OG0 = np.zeros(M.NOG)
+        self.step_stats = np.zeros(3, dtype=np.int64)
+        self.step_tolerance = 0.0
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
         self.jacobian_refresh = 1.6e-2  # s: largest age of the block Jacobian (ROS34PW2)
@@ -232,6 +240,7 @@ class HydraulicSystem:
         self.set_prescribed_masses([c.rod_mass for c in self.cylinders])
         self.y[:] = self.rest_state()
         self._fd_scale = self.default_atol() * 1e7  # natural magnitude of each state, for the Jacobian probes
+        self._inv_scale = self.error_weights()  # for the step-size choice's error estimate
 
     # ------------------------------------------------------------------ layout
     @property
@@ -400,11 +409,13 @@ class HydraulicSystem:
         return rosw.makeup_switched(self.y, self._mk_idx, self._mk_open, self._mk_open_below, self._pr_open_above)
 
     def refresh_jacobian(self, h):
-        """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s)."""
+        """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s) and
+        for 2h (the step-size choice's double steps)."""
         f0, yp, fp = self._jac_scratch
         rosw.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
                          self.O, self.OG, self.jac_pump, self.jac_drive, self.jac_supply)
-        rosw.invert_w(rosw.ROSW_GAMMA * h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive)
+        rosw.invert_ws(h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive, self._winv_pump2,
+                       self._winv_drive2)
         self._rosw_h = h
         self._jac_time = self.t
         self.jacobian_refreshes += 1
@@ -436,8 +447,9 @@ class HydraulicSystem:
         integ.hmax = hmax
         return integ.advance(dt)
 
-    def default_atol(self):
-        """Absolute tolerances per state: ~1e-7 of each state's natural scale."""
+    def natural_scale(self):
+        """Each state's natural magnitude (nstate,), SI: the supply setting for pressures, the rated current and
+        stroke for the valve, 1 mm / 0.1 m / 0.1-0.5 m/s for displacements, lengths and speeds."""
         scale = np.empty(self.nstate)
         ps = self.params.pump.pressure_setpoint
         scale[:M.NPUMP] = (ps, 1e-3, 1e-1, 1e-2, 1.0, ps)
@@ -445,7 +457,24 @@ class HydraulicSystem:
         drv = np.array((v.rated_current, 1e-3, 10.0, ps, ps, v.rated_stroke, 0.1, ps, ps, 0.1, 0.5))
         for i in range(self.n):
             scale[M.NPUMP + M.NDRV * i: M.NPUMP + M.NDRV * (i + 1)] = drv
-        return 1e-7 * scale
+        return scale
+
+    def error_weights(self):
+        """Weights (nstate,) of the step-size choice's error estimate (rosw.error_estimate): 1 / natural scale on
+        the states that carry the load (the pump's, each drive's chamber pressures and rod position and speed), 0
+        on the pilot stage (coil, armature, pilot chambers, spool). The pilot stage's modes are stiff at the
+        sub-step (1.6-10 kHz); ROS34PW2 damps them (R(inf) = 0), its embedded solution does not (R^(inf) = -0.48),
+        so there the estimate measures how far those modes are from their quasi-steady state, not an error of
+        the step (docs/integrators.md)."""
+        w = 1.0 / self.natural_scale()
+        for i in range(self.n):
+            for k in (M.I_, M.PHI, M.OMG, M.PY1, M.PY2, M.XS, M.VS):
+                w[self.drive_index(i, k)] = 0.0
+        return w
+
+    def default_atol(self):
+        """Absolute tolerances per state: 1e-7 of each state's natural scale."""
+        return 1e-7 * self.natural_scale()
 
     def _raise_diverged(self, t):
         names = self.state_names()
@@ -459,6 +488,7 @@ class HydraulicSystem:
         self.ledger_d[:] = 0.0
         self.ledger_g[:] = 0.0
         self.clamps[:] = 0
+        self.step_stats[:] = 0
 
     # ------------------------------------------------------------------ diagnostics
     def ledger(self):

@@ -183,6 +183,13 @@ def invert_w(gh, Jp, Jd, Wp, Wd):
                 Wd[j + W * (WX_INV + NDRV * r + c)] = inv[r, c]
 
 
+
+@njit(cache=True)
+def invert_ws(h, Jp, Jd, Wp, Wd, Wp2, Wd2):
+    """The inverse blocks of W for sub-steps of h (s) into Wp, Wd and of 2h into Wp2, Wd2 (invert_w)."""
+    invert_w(ROSW_GAMMA * h, Jp, Jd, Wp, Wd)
+    invert_w(ROSW_GAMMA * 2.0 * h, Jp, Jd, Wp2, Wd2)
+
 @njit(cache=True, inline="always")
 def _lane_dot(L, j, r):
     """Row r of the lane's inverse block times its right-hand side (L: the lane block from the lane's group on)."""
@@ -282,25 +289,19 @@ def _transformed(alpha, gammas, b):
 
 
 ROSW_A, ROSW_C, ROSW_M, ROSW_NODES = _transformed(ROSW_ALPHA, ROSW_GAMMAS, ROSW_B)
+# the embedded order-2 solution of ROS34PW2 (Rang & Angermann 2005, as in PETSc's TSROSWRA34PW2 and MATLODE's
+# Coefficients_ROS34PW2): y+ - y^ = sum_j ROSW_E[j] u_j in the transformed stages estimates the local error
+ROSW_BHAT = np.array([0.37810903145819369, -0.096042292212423178, 0.5, 0.21793326075422950])
+ROSW_E = (ROSW_B - ROSW_BHAT) @ np.linalg.inv(ROSW_GAMMAS)
+# step_stats counters (HydraulicSystem.step_stats, (3,) int64): steps of h, steps of 2h, rejected 2h trials
+ST_SINGLE, ST_DOUBLE, ST_REJECTED = 0, 1, 2
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd, Jc, tmp):
-    """Advance y in place by nsub sub-steps of ROS34PW2 in transformed form (Hairer-Wanner IV.7; the tableau
-    ROSW_* is compiled in as constants):
-    W u_i = gamma h f(t + c_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,  y+ = y + sum_j m_j u_j,
-    W^-1 = (I - gamma h J_b)^-1 from invert_w (Wp, Wd), Jc the drives' supply-pressure column, tmp (11,) scratch.
-    Outputs with the trapezoidal rule on the sub-step end points.
-
-    work: (6, nstate) scratch (the four stages in rows 0..3). Returns (t_end, code).
-    """
-    n = D.shape[0]
+def _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X):
+    """The four stages u_0 .. u_3 (work rows 0..3) of one ROS34PW2 step of h (s) from y, with f(t, y) in work[5]
+    (overwritten) and W^-1 = (I - gamma h J_b)^-1 in Wp, Wd (see advance_rosw)."""
     ns = y.shape[0]
-    # views without reference counts for the 5 right-hand sides and 4 solves per sub-step (model.borrowed; the caller
-    # holds the arrays)
-    y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
-                                     borrowed(work), borrowed(O), borrowed(OG))
-    Wp, Wd, Jc, tmp = borrowed(Wp), borrowed(Wd), borrowed(Jc), borrowed(tmp)
     gamma = ROSW_GAMMA
     u0 = work[0]
     u1 = work[1]
@@ -314,8 +315,70 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     a30, a31, a32 = ROSW_A[3, 0], ROSW_A[3, 1], ROSW_A[3, 2]
     c10, c20, c21 = gamma * ROSW_C[1, 0], gamma * ROSW_C[2, 0], gamma * ROSW_C[2, 1]
     c30, c31, c32 = gamma * ROSW_C[3, 0], gamma * ROSW_C[3, 1], gamma * ROSW_C[3, 2]
-    m0, m1, m2, m3 = ROSW_M[0], ROSW_M[1], ROSW_M[2], ROSW_M[3]
     t1, t2, t3 = ROSW_NODES[1] * h, ROSW_NODES[2] * h, ROSW_NODES[3] * h
+    for k in range(ns):
+        u0[k] = gh * f[k]
+    _solve_w(gh, Wp, Wd, Jc, u0, tmp)
+    for k in range(ns):
+        yt[k] = y[k] + a10 * u0[k]
+    rhs_lanes(t + t1, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
+    for k in range(ns):
+        u1[k] = gh * f[k] + c10 * u0[k]
+    _solve_w(gh, Wp, Wd, Jc, u1, tmp)
+    for k in range(ns):
+        yt[k] = y[k] + a20 * u0[k] + a21 * u1[k]
+    rhs_lanes(t + t2, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
+    for k in range(ns):
+        u2[k] = gh * f[k] + c20 * u0[k] + c21 * u1[k]
+    _solve_w(gh, Wp, Wd, Jc, u2, tmp)
+    for k in range(ns):
+        yt[k] = y[k] + a30 * u0[k] + a31 * u1[k] + a32 * u2[k]
+    rhs_lanes(t + t3, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
+    for k in range(ns):
+        u3[k] = gh * f[k] + c30 * u0[k] + c31 * u1[k] + c32 * u2[k]
+    _solve_w(gh, Wp, Wd, Jc, u3, tmp)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _complete(y, work):
+    """y <- y + sum_j m_j u_j (the step's order-3 solution)."""
+    u0, u1, u2, u3 = work[0], work[1], work[2], work[3]
+    m0, m1, m2, m3 = ROSW_M[0], ROSW_M[1], ROSW_M[2], ROSW_M[3]
+    for k in range(y.shape[0]):
+        y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def error_estimate(work, inv_scale):
+    """max_k |sum_j ROSW_E[j] u_j[k]| inv_scale[k]: the embedded local-error estimate of the stages in work rows
+    0..3, each state weighted by inv_scale (HydraulicSystem.error_weights: 1 / its natural scale on the states that
+    carry the load, 0 on the pilot stage)."""
+    u0, u1, u2, u3 = work[0], work[1], work[2], work[3]
+    e0, e1, e2, e3 = ROSW_E[0], ROSW_E[1], ROSW_E[2], ROSW_E[3]
+    err = 0.0
+    for k in range(u0.shape[0]):
+        e = abs(e0 * u0[k] + e1 * u1[k] + e2 * u2[k] + e3 * u3[k]) * inv_scale[k]
+        err = max(err, e)
+    return err
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd, Jc, tmp):
+    """Advance y in place by nsub sub-steps of ROS34PW2 in transformed form (Hairer-Wanner IV.7; the tableau
+    ROSW_* is compiled in as constants):
+    W u_i = gamma h f(t + c_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,  y+ = y + sum_j m_j u_j,
+    W^-1 = (I - gamma h J_b)^-1 from invert_w (Wp, Wd), Jc the drives' supply-pressure column, tmp (11,) scratch.
+    Outputs with the trapezoidal rule on the sub-step end points.
+
+    work: (8, nstate) scratch (the four stages in rows 0..3). Returns (t_end, code).
+    """
+    n = D.shape[0]
+    # views without reference counts for the 5 right-hand sides and 4 solves per sub-step (model.borrowed; the caller
+    # holds the arrays)
+    y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
+                                     borrowed(work), borrowed(O), borrowed(OG))
+    Wp, Wd, Jc, tmp = borrowed(Wp), borrowed(Wd), borrowed(Jc), borrowed(tmp)
+    f = work[5]
     avg[:, :] = 0.0
     avg_g[:] = 0.0
     pcav = G[G_PCAV]
@@ -324,34 +387,75 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
     accumulate(0.5 * h, O, OG, avg, avg_g)
     for s in range(nsub):
-        for k in range(ns):
-            u0[k] = gh * f[k]
-        _solve_w(gh, Wp, Wd, Jc, u0, tmp)
-        for k in range(ns):
-            yt[k] = y[k] + a10 * u0[k]
-        rhs_lanes(t + t1, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
-        for k in range(ns):
-            u1[k] = gh * f[k] + c10 * u0[k]
-        _solve_w(gh, Wp, Wd, Jc, u1, tmp)
-        for k in range(ns):
-            yt[k] = y[k] + a20 * u0[k] + a21 * u1[k]
-        rhs_lanes(t + t2, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
-        for k in range(ns):
-            u2[k] = gh * f[k] + c20 * u0[k] + c21 * u1[k]
-        _solve_w(gh, Wp, Wd, Jc, u2, tmp)
-        for k in range(ns):
-            yt[k] = y[k] + a30 * u0[k] + a31 * u1[k] + a32 * u2[k]
-        rhs_lanes(t + t3, yt, G, S, D, U, A, f, O, OG, FLAG[OFF], X)
-        for k in range(ns):
-            u3[k] = gh * f[k] + c30 * u0[k] + c31 * u1[k] + c32 * u2[k]
-        _solve_w(gh, Wp, Wd, Jc, u3, tmp)
-        for k in range(ns):
-            y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
+        _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X)
+        _complete(y, work)
         t += h
         clamp_pressures(y, n, pcav, clamps)
         if not all_finite(y):
             return t, 1
         rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
         accumulate(0.5 * h if s == nsub - 1 else h, O, OG, avg, avg_g)
+    finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
+    return t, 0
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def advance_rosw_paired(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd,
+                        Jc, tmp, Wp2, Wd2, O0, OG0, inv_scale, tol, stats):
+    """As :func:`advance_rosw`, with the step-size choice of ``sim.step_tolerance``: each pair of sub-steps is one
+    step of 2h (W^-1 for 2h in Wp2, Wd2) where its embedded error estimate (:func:`error_estimate`) is at most tol,
+    else two steps of h (a rejected trial costs its three inner right-hand sides and four W-solves). Outputs with the
+    trapezoidal rule on the end points of the steps taken. O0 (n, NO), OG0 (NOG,): the outputs at a step's start;
+    stats (3,) int64, counts added (ST_*). work: (8, nstate) scratch (the start's rate in row 6)."""
+    n = D.shape[0]
+    ns = y.shape[0]
+    y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
+                                     borrowed(work), borrowed(O), borrowed(OG))
+    Wp, Wd, Jc, tmp, Wp2, Wd2 = borrowed(Wp), borrowed(Wd), borrowed(Jc), borrowed(tmp), borrowed(Wp2), borrowed(Wd2)
+    f = work[5]
+    f0 = work[6]
+    avg[:, :] = 0.0
+    avg_g[:] = 0.0
+    pcav = G[G_PCAV]
+    X = np.empty(lane_block_size(n))
+    pack_lanes(D, U, X)
+    rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
+    s = 0
+    singles = 0  # sub-steps of h still to take (the second of a rejected pair)
+    while s < nsub:
+        taken = 1
+        if singles > 0:
+            singles -= 1
+        elif s + 2 <= nsub:
+            for k in range(ns):
+                f0[k] = f[k]
+            O0[:, :] = O  # the inner stages write the rod forces of O
+            OG0[:] = OG
+            _stages(t, y, 2.0 * h, G, S, D, U, A, work, O, OG, Wp2, Wd2, Jc, tmp, X)
+            if error_estimate(work, inv_scale) <= tol:
+                taken = 2
+            else:
+                stats[ST_REJECTED] += 1
+                singles = 1
+                for k in range(ns):
+                    f[k] = f0[k]
+                O[:, :] = O0
+                OG[:] = OG0
+        hs = taken * h
+        if taken == 1:
+            stats[ST_SINGLE] += 1
+            accumulate(0.5 * hs, O, OG, avg, avg_g)
+            _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X)
+        else:
+            stats[ST_DOUBLE] += 1
+            accumulate(0.5 * hs, O0, OG0, avg, avg_g)
+        _complete(y, work)
+        t += hs
+        clamp_pressures(y, n, pcav, clamps)
+        if not all_finite(y):
+            return t, 1
+        rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
+        accumulate(0.5 * hs, O, OG, avg, avg_g)
+        s += taken
     finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
     return t, 0

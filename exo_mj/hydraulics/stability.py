@@ -181,11 +181,25 @@ def _block_spectrum(J, mask, n):
     return np.concatenate(ev)
 
 
+def _check_double_step(hs, h, margin, J, growth, source, info):
+    """The step-size choice's steps of 2h (HydraulicSystem.step_tolerance > 0) must be stable too, with the margin:
+    InputError on ``sim.step_tolerance`` where they are not; else their radius into ``info``."""
+    stable, h_max, rho, is_bound = rosw_max_step(hs, 2.0 * h, margin, J, growth)
+    info["double_step_spectral_radius"] = rho
+    info["double_step_spectral_radius_is_bound"] = is_bound
+    if not stable:
+        raise InputError(source, "sim.step_tolerance",
+                         f"steps of twice the sub-step ({2e6 * h:.1f} us) are outside ROS34PW2's stability region "
+                         f"with a {margin:.1f}x margin (largest stable step {h_max * 1e6:.1f} us): allowed 0 (sub-steps "
+                         f"only), or a sub-step of at most {h_max / (2 * margin) * 1e6:.1f} us")
+
+
 def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_substep", integrator="rk4"):
     """Refuse a sub-step h (s) outside the integrator's stability region (with a safety margin on h).
 
-    integrator: "rk4" or "rosw" (the adaptive "merson" needs no check). Returns a dict with the fastest mode and
-    the stable step, for the run summary.
+    integrator: "rk4" or "rosw" (the adaptive "merson" needs no check); rosw with ``hs.step_tolerance`` > 0 also
+    checks the steps of 2h it may take. Returns a dict with the fastest mode and the stable step, for the run
+    summary.
     """
     J = hs.jacobian()
     mask = hs.active_state_mask()
@@ -209,6 +223,8 @@ def check_substep(hs, h, margin=1.3, source="scenario", key="sim.hydraulic_subst
         info["rosw_spectral_radius"] = rho
         info["rosw_spectral_radius_is_bound"] = is_bound  # Gelfand's upper bound where it passes (rosw_max_step)
         info["stable_at_margin"] = stable
+        if stable and getattr(hs, "step_tolerance", 0.0) > 0.0:
+            _check_double_step(hs, h, margin, J, lambda: max(0.0, float(spectrum_of_j().real.max())), source, info)
     else:
         ev = spectrum_of_j()
         if integrator == "merson":

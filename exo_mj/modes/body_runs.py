@@ -41,7 +41,7 @@ def build_body_simulation(sc, stepping="auto"):
                             coupling=s.coupling, balance_k=sc.balance.stiffness, balance_c=sc.balance.damping,
                             pressure_setpoint=sc.hydraulics.pressure_setpoint, mobility_interval=s.mobility_interval,
                             integrator=s.integrator, jacobian_refresh=s.jacobian_refresh,
-                            valve_type=sc.hydraulics.valve_type, stepping=stepping)
+                            valve_type=sc.hydraulics.valve_type, stepping=stepping, step_tolerance=s.step_tolerance)
     law = make_pressure_law(sc.hydraulics, sim.hs, dt)
     if law.updates:  # the constant law never touches the setting: no call at all
         law.bind_body(ref.lengths, dt)

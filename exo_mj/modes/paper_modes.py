@@ -110,6 +110,7 @@ def build_prescribed(sc, setup):
     if law.updates:
         _start_at_the_laws_setting(sc, hs, law, setup, strokes, types)
     hs.jacobian_refresh = s.jacobian_refresh
+    hs.step_tolerance = s.step_tolerance
     info = {"stability": check_substep(hs, s.hydraulic_substep, source=sc.source, integrator=s.integrator),
             "law": law,
             "lumped_mass_kg": masses.tolist(), "lumped_mass_source": mass_source, "reference": desc,
