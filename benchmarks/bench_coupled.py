@@ -4,6 +4,8 @@
   the default stepping (the compiled loop of exo_mj.fast_loop);
 * the same run with ``stepping="python"`` (one Python call per body step, the path before issue 13), so that the
   before / after ratio comes from the same run;
+* the same run with ``sim.step_tolerance = 0`` (every body step as two hydraulic sub-steps, the stepping before the
+  step-size choice), for the same reason;
 * MuJoCo only: the same model with the 10 tendon motors turned into MuJoCo's built-in position actuators
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep (Python loop over
   ``mj_step``, as a user of the bindings writes it) and the same loop compiled (``mj_step`` called from numba).
@@ -17,6 +19,7 @@ Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--cold
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -248,10 +251,11 @@ def breakdown_python(sc, n=2000):
 
 def measure(sc, repeats):
     """Median real-time factors of ``repeats`` alternating rounds (coupled, MuJoCo only, coupled on the Python
-    path, MuJoCo only compiled) of the scenario ``sc``, after one warm-up round (numba cache, MuJoCo), and every
-    run. The ratios are per round, then the median."""
-    coupled(sc), coupled(sc, "python"), mujoco_only(sc, compiled=True)
-    rounds, cpu = [], []
+    path, MuJoCo only compiled, coupled on the sub-steps alone) of the scenario ``sc``, after one warm-up round
+    (numba cache, MuJoCo), and every run. The ratios are per round, then the median."""
+    fixed = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, step_tolerance=0.0))
+    coupled(sc), coupled(sc, "python"), mujoco_only(sc, compiled=True), coupled(fixed)
+    rounds, cpu, subs = [], [], []
     for _ in range(repeats):  # alternate, so the VM's load drifts hit all alike
         rtf, info = coupled(sc)
         cpu_mj = []
@@ -259,6 +263,7 @@ def measure(sc, repeats):
         cpu.append((sc.duration / info["loop_cpu_time_s"], cpu_mj[0]))
         rtf_py, _ = coupled(sc, "python")
         rounds.append((rtf, rtf_mj, rtf_py, mujoco_only(sc, compiled=True)))
+        subs.append(coupled(fixed)[0])
     med = [statistics.median(r[i] for r in rounds) for i in range(4)]
     return {"realtime_factor": med[0], "mujoco_only_realtime_factor": med[1],
             "ratio_to_mujoco_only": statistics.median(r[0] / r[1] for r in rounds),
@@ -271,12 +276,77 @@ def measure(sc, repeats):
             "speedup_over_python_path": statistics.median(r[0] / r[2] for r in rounds),
             "mujoco_only_compiled_realtime_factor": med[3],
             "ratio_to_mujoco_only_compiled": statistics.median(r[0] / r[3] for r in rounds),
+            "sub_steps_only_realtime_factor": statistics.median(subs),
+            "sub_steps_only_ratio_to_mujoco_only": statistics.median(s / r[1] for s, r in zip(subs, rounds)),
+            "speedup_over_sub_steps_only": statistics.median(r[0] / s for s, r in zip(subs, rounds)),
+            "sub_steps_only_all_runs": subs,
             "realtime_factor_all_runs": [r[0] for r in rounds], "mujoco_only_all_runs": [r[1] for r in rounds],
             "python_path_all_runs": [r[2] for r in rounds], "mujoco_only_compiled_all_runs": [r[3] for r in rounds],
             "ratio_per_pair": [r[0] / r[1] for r in rounds], "duration_s": sc.duration,
             "body_timestep_s": sc.sim.body_timestep, "hydraulic_substep_s": sc.sim.hydraulic_substep,
             "hydraulic_integrator": sc.sim.integrator, "setup_wall_time_s": info["setup_wall_time_s"],
             "compile_wall_time_s": info["compile_wall_time_s"]}
+
+
+class _ChunkClock:
+    """A progress sink that keeps the wall time between the ends of the compiled loop's chunks (0.1 s of simulated
+    time each): chunks 1, 2, ... of the recorded run (the first has no start mark), then the last call's record."""
+
+    def __init__(self):
+        self.marks = []
+
+    def update(self, t):
+        self.marks.append(time.perf_counter())
+
+    def chunks(self):
+        return np.diff(self.marks)
+
+
+def _mujoco_chunks(sc, chunk=200):
+    """Wall time of every ``chunk`` steps of MuJoCo alone (as mujoco_only, Python loop over mj_step)."""
+    spec = body.load_spec(scn.resolve_path(sc.body.model), payload_kg=sc.body.payload,
+                          heel_support_m=sc.body.heel_support)
+    for act in spec.actuators:
+        act.set_to_position(kp=2.0e5, kv=2.0e3)
+    model = body.compile_fused(spec)
+    dt = sc.sim.body_timestep
+    model.opt.timestep = dt
+    data = mujoco.MjData(model)
+    ref = motion.GAITS[sc.mode](model, sc.motion, dt, sc.duration + dt)
+    data.qpos[:] = ref.qpos[0]
+    mujoco.mj_forward(model, data)
+    n = int(round(sc.duration / dt))
+    marks = [time.perf_counter()]
+    for k in range(n):
+        data.ctrl[:] = ref.lengths[k + 1]
+        mujoco.mj_step(model, data)
+        if (k + 1) % chunk == 0:
+            marks.append(time.perf_counter())
+    return np.diff(marks)
+
+
+def chunk_minima(sc, repeats):
+    """The steadier figure on a VM whose neighbours come in bursts: the same runs as measure(), alternating, each
+    timed per chunk of 0.1 s of simulated time; each chunk's least time over the ``repeats`` runs, summed. Returns
+    the real-time factors of those sums (coupled, coupled on the sub-steps alone, MuJoCo alone) and their ratios."""
+    fixed = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, step_tolerance=0.0))
+    runs = {"coupled": [], "sub_steps_only": [], "mujoco_only": []}
+    assert sc.sim.body_timestep * fl.FastStepper.CHUNK == 0.1
+    nk = int(round(sc.duration / 0.1)) - 1
+    for _ in range(repeats):
+        for name, scen in (("coupled", sc), ("sub_steps_only", fixed)):
+            clock = _ChunkClock()
+            result = simulate_body(scen, progress=clock)
+            assert result.error is None, result.error
+            runs[name].append(clock.chunks()[:nk])  # chunks 1 .. nk
+        runs["mujoco_only"].append(_mujoco_chunks(sc)[1:nk + 1])
+    best = {k: float(np.sum(np.min(np.array(v), axis=0))) for k, v in runs.items()}
+    rtf = {k: nk * 0.1 / v for k, v in best.items()}
+    return {"realtime_factor": rtf["coupled"], "sub_steps_only_realtime_factor": rtf["sub_steps_only"],
+            "mujoco_only_realtime_factor": rtf["mujoco_only"],
+            "ratio_to_mujoco_only": rtf["coupled"] / rtf["mujoco_only"],
+            "sub_steps_only_ratio_to_mujoco_only": rtf["sub_steps_only"] / rtf["mujoco_only"],
+            "speedup_over_sub_steps_only": rtf["coupled"] / rtf["sub_steps_only"], "repeats": repeats}
 
 
 def cold(scenario="scenarios/standup.toml"):
@@ -305,11 +375,17 @@ def main():
     ap.add_argument("--repeats", type=int, default=5, help="coupled / MuJoCo-only pairs, alternating (median)")
     ap.add_argument("--no-walk", action="store_true", help="the stand-up only")
     ap.add_argument("--cold", action="store_true", help="add a stand-up in a fresh process, empty numba cache")
+    ap.add_argument("--chunks", type=int, default=0, metavar="R",
+                    help="add the chunk-minimum figures (chunk_minima) of R alternating runs of each")
     args = ap.parse_args()
     sc = scn.load("scenarios/standup.toml")
     out = measure(sc, args.repeats)
     if not args.no_walk:
         out["walk"] = measure(scn.load("scenarios/walk.toml", ["duration=3.6"]), args.repeats)  # two strides
+    if args.chunks:
+        out["chunk_minima"] = chunk_minima(sc, args.chunks)
+        if not args.no_walk:
+            out["walk"]["chunk_minima"] = chunk_minima(scn.load("scenarios/walk.toml", ["duration=3.6"]), args.chunks)
     if args.profile:
         out["breakdown_us_per_body_step"] = breakdown(sc)
         out["breakdown_python_path_us_per_body_step"] = breakdown_python(sc)

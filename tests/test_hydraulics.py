@@ -490,3 +490,23 @@ def test_step_size_choice_takes_double_steps_and_falls_back_to_the_sub_steps():
     assert list(never[1]) == [800, 0, 400]  # 0.2 s: 400 pairs, every trial rejected, 800 sub-steps
     np.testing.assert_allclose(never[2], fixed[2], rtol=1e-12, atol=1e-12 * np.abs(fixed[2]).max())
     np.testing.assert_allclose(never[0], fixed[0], rtol=1e-10, atol=1e-9)
+
+
+def test_startup_check_refuses_an_unstable_double_step():
+    """With the step-size choice on, the start-up check also covers the steps of twice the sub-step. Two knee drives
+    coupled through a strong off-diagonal mobility (A = [[0.5, 0.495], [0.495, 0.5]] 1/kg, left explicit by the
+    block Jacobian): ROS34PW2 is stable at 250 and 325 us (spectral radius 0.9997 / 0.9996) but not at 500 us (1.07),
+    so the sub-steps pass and the choice is refused on its own key, with the step that would be allowed."""
+    hs = HydraulicSystem(drive_types=("knee", "knee"), drive_names=("a", "b"))
+    hs.set_prescribed_masses([40.0, 40.0])
+    hold_reference(hs, solve_equilibrium(hs, [0.05, 0.05], [1000.0, 1000.0]))
+    hs.A[:, :] = [[0.5, 0.495], [0.495, 0.5]]
+    info = check_substep(hs, 2.5e-4, integrator="rosw")
+    assert info["stable_at_margin"] and "double_step_spectral_radius" not in info
+    hs.step_tolerance = 3e-4
+    with pytest.raises(InputError, match=r"sim.step_tolerance: steps of twice the sub-step \(500.0 us\) are outside"):
+        check_substep(hs, 2.5e-4, integrator="rosw")
+    # with 40 kg on each rod (the same coupling ratio) the double step is stable, and its radius is reported
+    hs.A[:, :] = [[0.025, 0.0225], [0.0225, 0.025]]
+    info = check_substep(hs, 2.5e-4, integrator="rosw")
+    assert info["double_step_spectral_radius"] <= 1.0
