@@ -2,7 +2,8 @@
 
 Each body step of length dt:
 
-1. read the cylinder lengths and velocities from the tendons (after ``mj_forward``);
+1. read the cylinder lengths and velocities from the tendons (after MuJoCo's forward pass; both passes of a step
+   skip MuJoCo's sensors, which the run does not read, so ``MjData.sensordata`` is not kept current);
 2. ``mobility`` coupling (default): the constrained tendon-space mobility A = dL''/dF (10 x 10, 1/kg) of the
    body, A = J_ten H^-1 J_ten^T with H = M + J_efc^T D J_efc over the constraint rows in the quadratic state (the
    Hessian of MuJoCo's Newton solver: contacts and limits included), or by finite differences of MuJoCo's forward
@@ -42,7 +43,7 @@ from exo_mj.hydraulics.network import HydraulicSystem
 FD_FORCE = 50.0  # N, finite-difference probe of the mobility (well inside the linear range of the contacts)
 MOBILITY_METHODS = ("auto", "hessian", "fd")
 STEPPINGS = ("auto", "fast", "python")
-_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+_STAGE_NONE, _STAGE_VEL = mujoco.mjtStage.mjSTAGE_NONE, mujoco.mjtStage.mjSTAGE_VEL
 # the MuJoCo calls of every body step, looked up once
 _mj_checkPos, _mj_checkVel, _mj_checkAcc = mujoco.mj_checkPos, mujoco.mj_checkVel, mujoco.mj_checkAcc
 _mj_forward, _mj_forwardSkip, _mj_implicit = mujoco.mj_forward, mujoco.mj_forwardSkip, mujoco.mj_implicit
@@ -352,7 +353,7 @@ class CoupledSimulation:
                         self.balance)
         _mj_checkPos(m, d)
         _mj_checkVel(m, d)
-        _mj_forward(m, d)
+        _mj_forwardSkip(m, d, _STAGE_NONE, 1)  # mj_forward without the sensors: the run reads the tendons itself
         couple = self._couple
         qacc0 = self._qacc
         if couple and self._steps % self.mobility_interval == 0:
@@ -371,7 +372,7 @@ class CoupledSimulation:
         self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
         # the positions and velocities are those of mj_forward above: recompute only actuation and
         # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)
-        _mj_forwardSkip(m, d, _STAGE_VEL, 0)
+        _mj_forwardSkip(m, d, _STAGE_VEL, 1)
         _mj_checkAcc(m, d)
         _mj_implicit(m, d)
         bad = K.first_nonfinite(self._qpos, self._qvel)

@@ -112,19 +112,28 @@ def hessian_mobility(ten_J, lay, jac, scale, M, efc_J, row_D, row_state, row_efc
         adr = lay[LAY_M_ROWADR, i]
         for p in range(adr, adr + lay[LAY_M_ROWNNZ, i]):
             H[i, lay[LAY_M_COLIND, p]] = M[p]
-    # lower triangle += D_r J_r^T J_r over the quadratic rows (a contact row touches the pelvis and one leg only)
+    # lower triangle += D_r J_r^T J_r over the quadratic rows, on each row's nonzero entries only (a contact row
+    # touches the pelvis and one leg: ~5 of 13): the same sums in the same order as over every entry
     identity = row_efc.size == 0
+    cols = np.empty(nv, dtype=np.int64)
+    vals = np.empty(nv)
     for q in range(row_D.size):
         if row_state[q] != CNSTRSTATE_QUADRATIC:
             continue
         Dr = row_D[q]
         base = (q if identity else row_efc[q]) * nv
+        m = 0
         for i in range(nv):
             ji = efc_J[base + i]
             if ji != 0.0:
-                s = Dr * ji
-                for j in range(i + 1):
-                    H[i, j] += s * efc_J[base + j]
+                cols[m] = i
+                vals[m] = ji
+                m += 1
+        for a in range(m):
+            ia = cols[a]
+            s = Dr * vals[a]
+            for b in range(a + 1):
+                H[ia, cols[b]] += s * vals[b]
     # Cholesky H = L L^T in place (lower triangle), right-looking: the trailing updates run along rows
     for j in range(nv):
         if not H[j, j] > 0.0:

@@ -34,6 +34,7 @@ from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired, block_jaco
 from exo_mj.recorder import record_body_sample
 
 mjc.load()  # the symbols must be visible before the loop compiles or loads from the cache
+_STAGE_NONE = 0  # mjSTAGE_NONE, compiled in (checked against the bindings in FastStepper)
 _mj_forward = mjc.external("mj_forward")
 _mj_forwardSkip = mjc.external("mj_forwardSkip")
 _mj_implicit = mjc.external("mj_implicit")
@@ -229,7 +230,7 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
         K.balance_force(ref_qpos, k, dt, lay, kbc, qpos, qvel, qfrc_applied, balance)
         _mj_checkPos(m, d)
         _mj_checkVel(m, d)
-        _mj_forward(m, d)
+        _mj_forwardSkip(m, d, np.int32(_STAGE_NONE), np.int32(1))  # mj_forward without the sensors
         qacc0 = qacc
         if couple and iv[I_STEPS] % interval == 0:
             code, qacc0 = _mobility(adr, mjv, efc, sa, iv, fv)
@@ -253,7 +254,7 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
         iv[I_CLIPS] += K.apply_force(avg, lay, ctrl_range, force, ctrl)
         # positions and velocities are those of mj_forward above: actuation and acceleration with the new force,
         # then integrate (what mj_step would do, without a second full pass)
-        _mj_forwardSkip(m, d, stage_vel, np.int32(0))
+        _mj_forwardSkip(m, d, stage_vel, np.int32(1))
         _mj_checkAcc(m, d)
         _mj_implicit(m, d)
         bad = K.first_nonfinite(qpos, qvel)
@@ -406,6 +407,8 @@ class FastStepper:
         iv[I_AHEAD] = self._ahead
         iv[I_REFLAST] = sim._ref_last
         iv[I_STAGE_VEL] = int(mujoco.mjtStage.mjSTAGE_VEL)
+        if int(mujoco.mjtStage.mjSTAGE_NONE) != _STAGE_NONE:
+            raise RuntimeError("fast path: mjSTAGE_NONE is not 0 in this MuJoCo; run with sim.stepping = 'python'")
         iv[I_NV] = nv
         iv[I_MKUP] = 0 if hs._mk_open_below is None else 1
         fv[F_MKBELOW] = 0.0 if hs._mk_open_below is None else hs._mk_open_below
