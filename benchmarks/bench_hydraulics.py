@@ -1,7 +1,7 @@
 """Hydraulics-only speed: 10 servo valves + 10 cylinders + pump, prescribed loads (the paper's stand-up).
 
 Prints the real-time factor (simulated s per wall s) of the production integrator (ROS34PW2 with the block Jacobian
-at 250 us) and of RK4 at its converged 31.25 us for both fidelity levels, the cost of one right-hand-side evaluation
+at 250 us; also with the step-size choice of sim.step_tolerance = 3e-4 against the sub-steps alone) and of RK4 at its converged 31.25 us for both fidelity levels, the cost of one right-hand-side evaluation
 (in a compiled loop, as the integrators' stages call it, and called from Python) and of one Jacobian refresh, and
 RK-Merson for reference. Ratios are measured in the same run.
 
@@ -313,6 +313,17 @@ def main():
         out[f"{fid}_rosw_realtime_factor"] = rtf(lambda dt: hs.step_rosw(dt, args.substep))
         out[f"{fid}_rk4_realtime_factor"] = rtf(lambda dt: hs.step_rk4(dt, args.rk4_substep))
         out[f"{fid}_states"] = hs.n_active_states
+    # the step-size choice (sim.step_tolerance, the scenarios' default 3e-4) against the sub-steps alone, alternating
+    pair = {0.0: system("full"), 3e-4: system("full")}
+    for tol, s in pair.items():
+        s.step_tolerance = tol
+        s.step_rosw(1e-3, args.substep)
+    rounds = [{tol: rtf(lambda dt: s.step_rosw(dt, args.substep), seconds=0.5, repeats=1) for tol, s in pair.items()}
+              for _ in range(5)]
+    out["full_rosw_step_choice_realtime_factor"] = statistics.median(r[3e-4] for r in rounds)
+    out["full_rosw_step_choice_speedup"] = statistics.median(r[3e-4] / r[0.0] for r in rounds)
+    st = pair[3e-4].step_stats
+    out["full_rosw_step_choice_share_in_double_steps"] = float(2 * st[1] / (st[0] + 2 * st[1]))
     hs = system("full")
     y, d, O, OG = hs.y.copy(), np.zeros(hs.nstate), np.zeros((10, M.NO)), np.zeros(M.NOG)
     n = 20000
