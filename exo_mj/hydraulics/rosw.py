@@ -297,7 +297,11 @@ ROSW_E = (ROSW_B - ROSW_BHAT) @ np.linalg.inv(ROSW_GAMMAS)
 ST_SINGLE, ST_DOUBLE, ST_REJECTED = 0, 1, 2
 
 
-@njit(cache=True, fastmath=FASTMATH)
+# _stages, _complete and error_estimate are inlined by numba into each integrator (inline="always"): compiled as
+# calls of their own, LLVM inlines them only where it compiled them in the same process, not where it loaded them
+# from the cache, and with reassociation allowed the two give other round-off (a cold and a warm run of the same
+# scenario then differ; tests/test_cli.py's parallel runs caught it)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X):
     """The four stages u_0 .. u_3 (work rows 0..3) of one ROS34PW2 step of h (s) from y, with f(t, y) in work[5]
     (overwritten) and W^-1 = (I - gamma h J_b)^-1 in Wp, Wd (see advance_rosw)."""
@@ -339,7 +343,7 @@ def _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X):
     _solve_w(gh, Wp, Wd, Jc, u3, tmp)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def _complete(y, work):
     """y <- y + sum_j m_j u_j (the step's order-3 solution)."""
     u0, u1, u2, u3 = work[0], work[1], work[2], work[3]
@@ -348,7 +352,7 @@ def _complete(y, work):
         y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def error_estimate(work, inv_scale):
     """max_k |sum_j ROSW_E[j] u_j[k]| inv_scale[k]: the embedded local-error estimate of the stages in work rows
     0..3, each state weighted by inv_scale (HydraulicSystem.error_weights: 1 / its natural scale on the states that
