@@ -112,3 +112,55 @@ def _numba_cache_dir(root=None):
 # compiled code can see (a numba file or anything it imports from the package) recompiles everything once; edits of
 # the rest (plots, studies, reports, the CLI) do not. Old directories are left in place.
 numba.config.CACHE_DIR = _numba_cache_dir()
+
+
+def _compile_under_a_lock(cache_dir):
+    """Let one process at a time compile (or load) a kernel: numba.core.dispatcher.Dispatcher.compile runs holding an
+    exclusive lock on <cache_dir>.lock (fcntl, released with its file; re-entered freely by the nested compiles of
+    callees in the same thread).
+
+    Why: a kernel's machine code depends at round-off on whether its callees were compiled in the same process (numba
+    links their IR, which LLVM may inline and reassociate) or loaded from the cache (machine code). Two processes
+    compiling the same kernel on a cold cache at once then run different code, and whichever saves last is what later
+    processes load: the same input gave results that differed in the last bits (the fresh-clone CI's parallel runs).
+    Under the lock the second process finds the first one's saved kernel and loads it, so every process runs the
+    one compiled version."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: numba's own behaviour
+        return
+    import threading
+
+    from numba.core import dispatcher
+
+    original = dispatcher.Dispatcher.compile
+    if getattr(original, "_exo_mj_locked", False):
+        return
+    held = threading.local()
+    lock_path = cache_dir.rstrip(os.sep) + ".lock"
+
+    def compile(self, sig):
+        if getattr(held, "depth", 0):
+            held.depth += 1
+            try:
+                return original(self, sig)
+            finally:
+                held.depth -= 1
+        try:
+            os.makedirs(os.path.dirname(lock_path) or ".", exist_ok=True)
+            handle = open(lock_path, "a")
+        except OSError:  # a read-only cache location: compile unlocked, as numba does
+            return original(self, sig)
+        with handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            held.depth = 1
+            try:
+                return original(self, sig)
+            finally:
+                held.depth = 0
+
+    compile._exo_mj_locked = True
+    dispatcher.Dispatcher.compile = compile
+
+
+_compile_under_a_lock(numba.config.CACHE_DIR)
