@@ -115,16 +115,17 @@ numba.config.CACHE_DIR = _numba_cache_dir()
 
 
 def _compile_under_a_lock(cache_dir):
-    """Let one process at a time compile (or load) a kernel: numba.core.dispatcher.Dispatcher.compile runs holding an
-    exclusive lock on <cache_dir>.lock (fcntl, released with its file; re-entered freely by the nested compiles of
-    callees in the same thread).
+    """Let one process at a time compile (or load) each kernel: numba.core.dispatcher.Dispatcher.compile runs holding
+    an exclusive lock (fcntl, released with its file) on a file of <cache_dir>.locks/ named after the function and the
+    signature; re-entered freely by the same thread (recursion). Other kernels compile in parallel, and since compiles
+    nest only down the call graph (a kernel's callees) no two processes can wait on each other.
 
     Why: a kernel's machine code depends at round-off on whether its callees were compiled in the same process (numba
     links their IR, which LLVM may inline and reassociate) or loaded from the cache (machine code). Two processes
     compiling the same kernel on a cold cache at once then run different code, and whichever saves last is what later
     processes load: the same input gave results that differed in the last bits (the fresh-clone CI's parallel runs).
     Under the lock the second process finds the first one's saved kernel and loads it, so every process runs the
-    one compiled version."""
+    one compiled version of each kernel."""
     try:
         import fcntl
     except ImportError:  # not POSIX: numba's own behaviour
@@ -137,27 +138,26 @@ def _compile_under_a_lock(cache_dir):
     if getattr(original, "_exo_mj_locked", False):
         return
     held = threading.local()
-    lock_path = cache_dir.rstrip(os.sep) + ".lock"
+    folder = cache_dir.rstrip(os.sep) + ".locks"
 
     def compile(self, sig):
-        if getattr(held, "depth", 0):
-            held.depth += 1
-            try:
-                return original(self, sig)
-            finally:
-                held.depth -= 1
+        py = self.py_func
+        key = hashlib.sha256(f"{py.__module__}.{py.__qualname__}:{sig}".encode()).hexdigest()[:24]
+        mine = held.__dict__.setdefault("keys", set())
+        if key in mine:
+            return original(self, sig)
         try:
-            os.makedirs(os.path.dirname(lock_path) or ".", exist_ok=True)
-            handle = open(lock_path, "a")
+            os.makedirs(folder, exist_ok=True)
+            handle = open(os.path.join(folder, key), "a")
         except OSError:  # a read-only cache location: compile unlocked, as numba does
             return original(self, sig)
         with handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
-            held.depth = 1
+            mine.add(key)
             try:
                 return original(self, sig)
             finally:
-                held.depth = 0
+                mine.discard(key)
 
     compile._exo_mj_locked = True
     dispatcher.Dispatcher.compile = compile

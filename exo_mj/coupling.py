@@ -72,7 +72,8 @@ class CoupledSimulation:
         valve_type: the drives' servo valve, a key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES`.
         stepping: "auto" (default: the compiled loop of :mod:`exo_mj.fast_loop` where it supports the run, else
             the Python step, reason in ``stepping_reason``), "fast" (the compiled loop, ValueError where it cannot)
-            or "python" (:meth:`step` per body step). Both give the same result bit for bit.
+            or "python" (:meth:`step` per body step). Both give the same result, bit for bit where the kernels come
+            from the cache (see :mod:`exo_mj.fast_loop`).
 
     Attribute ``pressure_law``: None (the setting stays where it is) or a law of
     :data:`exo_mj.hydraulics.pressure_control.PRESSURE_LAWS`, updated once per body step (the control rate), after

@@ -8,7 +8,8 @@ MuJoCo stores in ``mjData``), the reference-feedback hook, the rod sync, the pre
 finiteness check and, in a recorded run, the samples at the record rate. It returns to Python at the end of the
 chunk (progress, Ctrl-C) or with a code where Python must act (a divergence to raise, a sample beyond the physical
 bounds to name). The same kernels as the Python path (:meth:`CoupledSimulation.step`) run in the same order on the
-same arrays, so the two paths agree bit for bit (``tests/test_fast_path.py``).
+same arrays, so the two paths agree bit for bit where the kernels come from the cache, and to round-off where this
+loop was compiled in a process that compiled its callees too (LLVM may then inline them; ``tests/test_fast_path.py``).
 
 One constraint solve per body step (``mj_step1`` / forces / ``mj_step2``, a0 and the mobility from the previous
 step's solve) was measured and dropped: 12 % faster, but up to 4 % of a channel's range away from the two-solve
