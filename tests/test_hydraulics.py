@@ -197,7 +197,9 @@ def _held_at_table3(fraction):
     return hs, strokes, z0
 
 
-def test_fast_integrator_agrees_with_radau_and_merson():
+@pytest.fixture(scope="module")
+def radau_transient():
+    """The knee transient of _transient_system over 0.2 s by solve_ivp(Radau, rtol 1e-9), as _record's rows."""
     ref_sys = _transient_system()
     y0 = ref_sys.y.copy()
     f = ref_sys.rhs_function()
@@ -211,7 +213,11 @@ def test_fast_integrator_agrees_with_radau_and_merson():
         b = ref_sys.drive_index(0, 0)
         yk = sol.y[:, k]
         rows.append((O[0, M.O_FNET], yk[b + M.PA], yk[b + M.PB], yk[M.PS], yk[b + M.XS]))
-    radau = np.array(rows)
+    return np.array(rows)
+
+
+def test_fast_integrator_agrees_with_radau_and_merson(radau_transient):
+    radau = radau_transient
     rk4 = _record(_transient_system(), lambda hs, dt: hs.step_rk4(dt, 20e-6))
     merson = _record(_transient_system(), lambda hs, dt: hs.step_merson(dt, rtol=1e-8))
     assert _normalised_error(rk4, radau) < 0.005
@@ -462,21 +468,13 @@ def test_ros34pw2_embedded_pair_orders_and_stiff_limits():
     np.testing.assert_allclose(rosw.ROSW_E, (M.ROSW_B - rosw.ROSW_BHAT) @ np.linalg.inv(M.ROSW_GAMMAS))
 
 
-def test_step_size_choice_takes_double_steps_and_falls_back_to_the_sub_steps():
+def test_step_size_choice_takes_double_steps_and_falls_back_to_the_sub_steps(radau_transient):
     """step_tolerance > 0: each pair of 250 us sub-steps is one 500 us step where the embedded estimate allows.
     On the knee transient (ramp + 8 Hz sine) the default 3e-4 spends 73 % of the time in double steps (108 of 400
     pairs rejected) and stays as close to Radau as the sub-steps (both 3.9e-3 of range, the spool); a tolerance no
     estimate meets rejects every trial and gives the sub-steps' trajectory (to round-off: only the outputs'
     trapezoidal sums are added in another order)."""
-    ref_sys = _transient_system()
-    f = ref_sys.rhs_function()
-    times = np.arange(1, 201) * 1e-3
-    sol = solve_ivp(f, (0.0, 0.2), ref_sys.y.copy(), method="Radau", rtol=1e-9,
-                    atol=ref_sys.default_atol() * 1e-2, t_eval=times)
-    b = ref_sys.drive_index(0, 0)
-    radau = np.array([(ref_sys.evaluate(times[k], sol.y[:, k])[1][0, M.O_FNET], *sol.y[[b + M.PA, b + M.PB, M.PS,
-                                                                                         b + M.XS], k])
-                      for k in range(len(times))])
+    radau = radau_transient
     runs = {}
     for tol in (0.0, 3e-4, 1e-14):
         hs = _transient_system()
