@@ -61,11 +61,8 @@ def test_mujoco_internals_the_c_call_path_assumes():
 
 
 def test_fast_and_python_paths_agree_on_the_standup():
-    """The whole stand-up (3 s) both ways: every recorded channel within 1e-3 of its range, the same books and
-    counters (measured: identical bit for bit where the kernels came from one compilation, the same kernels and
-    MuJoCo calls in the same order; where the compiled loop was built in a process that had compiled its callees
-    itself, LLVM may inline them there and the books' entries that are zero in exact arithmetic came out as
-    +-3e-16 J: hence the books' absolute floor of 1e-12 of their largest entry)."""
+    """The whole stand-up (3 s) both ways: every recorded channel within 1e-3 of its range (measured: identical
+    bit for bit, the same kernels and MuJoCo calls in the same order), the same books and counters."""
     sc = _scenario()
     fast = simulate_body(sc, stepping="fast")
     slow = simulate_body(sc, stepping="python")
@@ -75,8 +72,7 @@ def test_fast_and_python_paths_agree_on_the_standup():
     assert a.keys() == b.keys() and len(a["time"]) == 3001
     worst, name = _worst(a, b)
     assert worst <= AGREEMENT, f"{name} differs by {worst:.3g} of its range"
-    books = slow.hydraulics.ledger_d
-    np.testing.assert_allclose(fast.hydraulics.ledger_d, books, rtol=AGREEMENT, atol=1e-12 * np.abs(books).max())
+    np.testing.assert_allclose(fast.hydraulics.ledger_d, slow.hydraulics.ledger_d, rtol=AGREEMENT)
     assert fast.hydraulics.jacobian_refreshes == slow.hydraulics.jacobian_refreshes
     assert fast.info["warnings"] == slow.info["warnings"]
 

@@ -1,6 +1,6 @@
 """Golden traces (as Hopsan's validation files): short runs of paper_standup, paper_walk and the stand-up against
 stored traces (tests/golden/*.npz, written by ``make golden``), each channel within RELATIVE_TOLERANCE of its
-range (CASE_TOLERANCE for paper_walk, which amplifies round-off). A change of the model's results fails here; regenerate the traces only when the change is intended."""
+range. A change of the model's results fails here; regenerate the traces only when the change is intended."""
 
 import sys
 from pathlib import Path
@@ -13,7 +13,7 @@ from exo_mj import scenario as scn
 
 GOLDEN = Path(__file__).parent / "golden"
 sys.path.insert(0, str(GOLDEN))
-from traces import CASE_TOLERANCE, CASES, DURATION_S, RELATIVE_TOLERANCE, select  # noqa: E402
+from traces import CASES, DURATION_S, RELATIVE_TOLERANCE, select  # noqa: E402
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -32,7 +32,6 @@ def test_run_matches_its_golden_trace(case):
         ref = golden[name]
         scale = max(float(np.ptp(ref)), 1e-12 * max(float(np.abs(ref).max()), 1.0))
         err = float(np.abs(now[name] - ref).max()) / scale
-        tolerance = CASE_TOLERANCE.get(case, RELATIVE_TOLERANCE)
-        assert err <= tolerance, f"{case}: {name} differs by {err:.3g} of its range"
+        assert err <= RELATIVE_TOLERANCE, f"{case}: {name} differs by {err:.3g} of its range"
         compared += 1
     assert compared == len(spec["channels"]) >= 6

@@ -344,12 +344,20 @@ def _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X):
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _complete(y, work):
-    """y <- y + sum_j m_j u_j (the step's order-3 solution)."""
+def _complete(t, y, h, G, S, D, U, A, work, O, OG, clamps, X):
+    """End a step of h (s) from its stages (work rows 0..3): y <- y + sum_j m_j u_j (the order-3 solution), the
+    pressure floor, the finiteness check, and f(t + h, y) with every output into work[5], O, OG. Returns
+    (t + h, ok)."""
     u0, u1, u2, u3 = work[0], work[1], work[2], work[3]
     m0, m1, m2, m3 = ROSW_M[0], ROSW_M[1], ROSW_M[2], ROSW_M[3]
     for k in range(y.shape[0]):
         y[k] += m0 * u0[k] + m1 * u1[k] + m2 * u2[k] + m3 * u3[k]
+    t += h
+    clamp_pressures(y, D.shape[0], G[G_PCAV], clamps)
+    if not all_finite(y):
+        return t, False
+    rhs_lanes(t, y, G, S, D, U, A, work[5], O, OG, FLAG[ON], X)
+    return t, True
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -385,19 +393,15 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
     f = work[5]
     avg[:, :] = 0.0
     avg_g[:] = 0.0
-    pcav = G[G_PCAV]
     X = np.empty(lane_block_size(n))  # D and U in the lane block, once per call (they do not change within it)
     pack_lanes(D, U, X)
     rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
     accumulate(0.5 * h, O, OG, avg, avg_g)
     for s in range(nsub):
         _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X)
-        _complete(y, work)
-        t += h
-        clamp_pressures(y, n, pcav, clamps)
-        if not all_finite(y):
+        t, ok = _complete(t, y, h, G, S, D, U, A, work, O, OG, clamps, X)
+        if not ok:
             return t, 1
-        rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
         accumulate(0.5 * h if s == nsub - 1 else h, O, OG, avg, avg_g)
     finish(h * nsub, avg, avg_g, ledger_d, ledger_g)
     return t, 0
@@ -420,7 +424,6 @@ def advance_rosw_paired(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, l
     f0 = work[6]
     avg[:, :] = 0.0
     avg_g[:] = 0.0
-    pcav = G[G_PCAV]
     X = np.empty(lane_block_size(n))
     pack_lanes(D, U, X)
     rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
@@ -453,12 +456,9 @@ def advance_rosw_paired(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, l
         else:
             stats[ST_DOUBLE] += 1
             accumulate(0.5 * hs, O0, OG0, avg, avg_g)
-        _complete(y, work)
-        t += hs
-        clamp_pressures(y, n, pcav, clamps)
-        if not all_finite(y):
+        t, ok = _complete(t, y, hs, G, S, D, U, A, work, O, OG, clamps, X)
+        if not ok:
             return t, 1
-        rhs_lanes(t, y, G, S, D, U, A, f, O, OG, FLAG[ON], X)
         accumulate(0.5 * hs, O, OG, avg, avg_g)
         s += taken
     finish(h * nsub, avg, avg_g, ledger_d, ledger_g)

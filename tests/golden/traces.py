@@ -11,12 +11,6 @@ DECIMATE = 10  # keep every 10th sample of the 1 kHz record: 100 Hz
 #: round-off of a different floating-point evaluation order (compiler, fused multiply-add, numba version). 1e-9 of
 #: range is about 1e7 ulp of the largest value, far below any physical change (a 1 % force error is 1e-2).
 RELATIVE_TOLERANCE = 1e-9
-#: paper_walk amplifies round-off about 1e7-fold over its 0.4 s (session 3). The same source compiled in another
-#: order (numba links a callee compiled in the same process as IR that LLVM may inline, one loaded from the cache as
-#: machine code) moved its supply pressure by 1.1e-9 (2026-12-16) and 1.3e-9 (2026-12-17, a fresh clone's cache
-#: against the one the traces were written with); the other cases by at most 2e-11. Its tolerance is 1e-8, still
-#: six orders below a 1 % physical change.
-CASE_TOLERANCE = {"paper_walk": 1e-8}
 
 _DRIVE_CHANNELS = ("supply_pressure", "pump_flow", "pump_power", "useful_power", "left_knee_cyl.force",
                    "left_knee_cyl.p_a", "left_knee_cyl.p_b", "left_hip_cyl.spool", "left_hip_cyl.current",
