@@ -381,11 +381,11 @@ class FastStepper:
                    sim._jac_prev, sim.A, sim.force, sim._ctrl_range, sim._mob_scale, sim._H, sim._Y, sim._qacc0,
                    sim._dqacc, np.zeros(0, dtype=np.int32))
         f0, yp, fp = hs._jac_scratch
+        self._mk_open = hs._mk_open.copy()
         self.ha = (hs.y, hs.U, hs.A, hs.S, hs.G, hs.D, hs.work, hs.O, hs.OG, hs.avg, hs.avg_g, hs.ledger_d,
                    hs.ledger_g, hs.clamps, hs._winv_pump, hs._winv_drive, hs.jac_supply, hs._tmp, f0, yp, fp,
-                   hs._fd_scale, hs.jac_pump, hs.jac_drive, hs._mk_idx, hs._mk_open.copy(), hs._winv_pump2,
+                   hs._fd_scale, hs.jac_pump, hs.jac_drive, hs._mk_idx, self._mk_open, hs._winv_pump2,
                    hs._winv_drive2, hs._O0, hs._OG0, hs._inv_scale, hs.step_stats)
-        self._mk_open = self.ha[25]
         law = sim.pressure_law
         if law is not None:
             self.law = (law.par, law.state, law.geometry, law._body[0])
