@@ -13,8 +13,11 @@ Each body step of length dt:
    (docs/sources.md#coupling-stability). ``explicit`` coupling holds the rod velocity over the step instead; it is stable
    only for omega_h dt << 1.
 3. advance all hydraulic states through their sub-steps in one compiled call;
-4. apply the impulse-averaged cylinder forces through the tendon actuators and integrate (``mj_forwardSkip`` +
-   ``mj_implicit``).
+4. apply the impulse-averaged cylinder forces through the tendon actuators and integrate: the constraint solution's
+   response to the new force, linear at the first pass's constraint states (``second_pass="linear"``: H^-1 dtau
+   with the Hessian factor of the mobility refresh, exact while no row changes state; a refresh comes wherever the
+   rows or their states differ from the factor's), or MuJoCo's solver again (``mj_forwardSkip`` at the velocity
+   stage, ``"solve"``, and wherever the linear response would change a row's state), then ``mj_implicit``.
 
 The per-step array work (balance spring, rod sync, force write, finiteness check) runs in the compiled kernels of
 ``exo_mj.coupling_kernels`` on the MjData arrays in place. :meth:`CoupledSimulation.step` is one body step from
@@ -43,10 +46,13 @@ from exo_mj.hydraulics.network import HydraulicSystem
 FD_FORCE = 50.0  # N, finite-difference probe of the mobility (well inside the linear range of the contacts)
 MOBILITY_METHODS = ("auto", "hessian", "fd")
 STEPPINGS = ("auto", "fast", "python")
+SECOND_PASSES = ("linear", "solve")
+ACTIVE_SET_ROWS = 4096  # constraint rows the linear second pass keeps track of (more: the solver runs)
 _STAGE_NONE, _STAGE_VEL = mujoco.mjtStage.mjSTAGE_NONE, mujoco.mjtStage.mjSTAGE_VEL
 # the MuJoCo calls of every body step, looked up once
 _mj_checkPos, _mj_checkVel, _mj_checkAcc = mujoco.mj_checkPos, mujoco.mj_checkVel, mujoco.mj_checkAcc
 _mj_forward, _mj_forwardSkip, _mj_implicit = mujoco.mj_forward, mujoco.mj_forwardSkip, mujoco.mj_implicit
+_mj_fwdActuation = mujoco.mj_fwdActuation
 # the kernels test efc_state against this value
 assert int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC) == K.CNSTRSTATE_QUADRATIC
 
@@ -59,8 +65,9 @@ class CoupledSimulation:
         params: HydraulicParams. reference: :class:`exo_mj.motion.Reference` on the body time grid.
         dt: body timestep (s). h: hydraulic sub-step (s). fidelity: "full" or "reduced".
         coupling: "mobility" or "explicit". balance_k, balance_c: (3,) pelvis spring / damper (x, z, pitch).
-        mobility_interval: body steps between refreshes of the mobility A (a0 is measured every step; 4, the
-            scenario default, stays within 0.15 % of the range of the forces of refreshing every step).
+        mobility_interval: body steps between refreshes of the mobility A (a0 is measured every step; 4 is the
+            scenario default; with the linear second pass a refresh also comes wherever the constraint rows or
+            their states differ from those of the last one: docs/coupling.md, "The second pass").
         mobility_method: how A (10 x 10, 1/kg) is obtained: "hessian" (from the Newton solver's constraint Hessian,
             needs pyramidal cones, the Newton solver, no noslip and plain tendon motors), "fd" (finite differences
             of the forward dynamics, 50 N probes, 10 extra ``mj_forwardSkip``), or "auto" (default: "hessian" where
@@ -68,12 +75,17 @@ class CoupledSimulation:
         integrator: hydraulic fixed-step method, "rosw" (ROS34PW2, default) or "rk4" (see ``HydraulicSystem.step``).
         jacobian_refresh: largest age (s) of the hydraulics' block Jacobian (Rosenbrock-W), None: its default.
         step_tolerance: the hydraulics' step-size choice (Rosenbrock-W; ``HydraulicSystem.step_tolerance``): 0 (here
-            the default) always sub-steps of h; the scenario's default is 1e-3.
+            the default) always sub-steps of h; the scenario's default is 3e-4.
         valve_type: the drives' servo valve, a key of :data:`exo_mj.hydraulics.valves.VALVE_TYPES`.
         stepping: "auto" (default: the compiled loop of :mod:`exo_mj.fast_loop` where it supports the run, else
             the Python step, reason in ``stepping_reason``), "fast" (the compiled loop, ValueError where it cannot)
             or "python" (:meth:`step` per body step). Both give the same result, bit for bit where the kernels come
             from the cache (see :mod:`exo_mj.fast_loop`).
+        second_pass: how the body answers the new cylinder forces within the step: "linear" (default) the first
+            constraint solve's response, linear in the force through the Hessian factor of the last mobility
+            refresh (K.linear_response), where the Hessian mobility applies and no constraint row changes state;
+            else, and always with "solve", MuJoCo's constraint solver runs again. ``second_pass_stats``: the
+            linear passes and the extra mobility refreshes so far.
 
     Attribute ``pressure_law``: None (the setting stays where it is) or a law of
     :data:`exo_mj.hydraulics.pressure_control.PRESSURE_LAWS`, updated once per body step (the control rate), after
@@ -89,7 +101,7 @@ class CoupledSimulation:
     def __init__(self, model, params, reference, dt, h, fidelity="full", coupling="mobility",
                  balance_k=(2e4, 2e4, 2e3), balance_c=(2e3, 2e3, 2e2), pressure_setpoint=None,
                  mobility_interval=4, mobility_method="auto", integrator="rosw", jacobian_refresh=None,
-                 valve_type="nozzle_flapper", stepping="auto", step_tolerance=0.0):
+                 valve_type="nozzle_flapper", stepping="auto", step_tolerance=0.0, second_pass="linear"):
         self.model = model
         model.opt.timestep = dt
         self.data = mujoco.MjData(model)
@@ -138,6 +150,16 @@ class CoupledSimulation:
         self._dqacc = np.zeros((nv, 10))
         self._H = np.zeros((nv, nv))
         self._Y = np.zeros((nv, 10))
+        self._h_factor = False  # _H holds the Cholesky factor of the last mobility refresh's Hessian
+        if second_pass not in SECOND_PASSES:
+            raise ValueError(f"second_pass must be one of {SECOND_PASSES}, got {second_pass!r}")
+        self.second_pass = second_pass
+        self._qfrc_prev, self._qn, self._dq_lin = np.zeros(nv), np.zeros(nv), np.zeros(nv)
+        self._G = np.zeros((10, nv))  # accelerations per unit cylinder force at the last refresh (m/s^2 / N)
+        self._gear = model.actuator_gear[self.act, 0].copy()
+        self._force_prev = np.zeros(10)
+        self._active_set = np.zeros(1 + 3 * ACTIVE_SET_ROWS, dtype=np.int64)  # rows and states of the factor
+        self.second_pass_stats = np.zeros(2, dtype=np.int64)  # linear second passes, extra mobility refreshes
         self._efc_dense = np.zeros(0)  # grown on demand, for a sparse efc_J only
         self._no_map = np.zeros(0, dtype=np.int32)  # efc rows in their own order (no islands)
         self._idx_z = np.array([M.NPUMP + M.NDRV * i + M.Z for i in range(10)])
@@ -270,15 +292,29 @@ class CoupledSimulation:
             self.step(settle=True)
         hs.reset_ledger()
         hs.clamps[:] = 0
+        self.second_pass_stats[:] = 0
         self.time = 0.0
 
     # ------------------------------------------------------------------ mobility
     def _refresh_mobility(self):
         """Refresh self.A (10 x 10, 1/kg) at the present forward pass; returns the accelerations (nv,) at the
         applied force (MjData.qacc, or its saved copy where the finite-difference probes overwrite it)."""
+        self._h_factor = False
         if self.mobility_method == "hessian" and self._mobility_hessian(self.A):
+            # the factor serves the linear second pass while the constraint rows stay these
+            self._h_factor = not self._efc_sparse and K.active_set(*self._rows()[1:5], self._active_set, True)
+            if self._h_factor:
+                K.force_response(self._H, self._Y, self._gear, self._G)
             return self._qacc
         return self._mobility_fd(self.A)
+
+    def _rows(self):
+        """(efc_J, efc_type, efc_id, row_state, row_efc, efc_aref) of the last solve: dense efc_J, and the states as
+        the island solver left them (see _mobility_hessian)."""
+        d = self.data
+        if d.nisland:
+            return d.efc_J, d.efc_type, d.efc_id, d.iefc_state, d.map_iefc2efc, d.efc_aref
+        return d.efc_J, d.efc_type, d.efc_id, d.efc_state, self._no_map, d.efc_aref
 
     def _mobility_hessian(self, out):
         """A = J_ten H^-1 J_ten^T (10 x 10, 1/kg) into ``out`` from the constraint Hessian of the last forward pass
@@ -357,7 +393,13 @@ class CoupledSimulation:
         _mj_forwardSkip(m, d, _STAGE_NONE, 1)  # mj_forward without the sensors: the run reads the tendons itself
         couple = self._couple
         qacc0 = self._qacc
-        if couple and self._steps % self.mobility_interval == 0:
+        refresh = couple and self._steps % self.mobility_interval == 0
+        linear = couple and self.second_pass == "linear"
+        if linear and not refresh and self._h_factor:
+            if not K.active_set(*self._rows()[1:5], self._active_set, False):
+                refresh = True  # the factor is that of other constraint rows or states
+                self.second_pass_stats[1] += 1
+        if refresh:
             qacc0 = self._refresh_mobility()
         self._steps += 1
         fb = self.reference_feedback
@@ -371,15 +413,34 @@ class CoupledSimulation:
             self.pressure_law.update(t, k, settle)
         avg = self._advance_hydraulics(self.dt, self.h)
         self.ctrl_clips += K.apply_force(avg, self._lay, self._ctrl_range, self.force, self._ctrl)
-        # the positions and velocities are those of mj_forward above: recompute only actuation and
-        # acceleration with the new force, then integrate (what mj_step would do, without a second full pass)
-        _mj_forwardSkip(m, d, _STAGE_VEL, 1)
+        # the positions and velocities are those of mj_forward above: the constraint solution's linear response to
+        # the new force, or actuation, acceleration and a constraint solve with it; then integrate (what mj_step
+        # would do, without a second full pass)
+        if not (linear and self._h_factor and self._linear_second_pass()):
+            _mj_forwardSkip(m, d, _STAGE_VEL, 1)
         _mj_checkAcc(m, d)
         _mj_implicit(m, d)
         bad = K.first_nonfinite(self._qpos, self._qvel)
         if bad >= 0:
             raise SimulationDiverged(t, f"body.qpos[{bad}]", float(d.qpos[bad]), reason="non-finite body state")
         self.time = t + self.dt
+
+    def _linear_second_pass(self):
+        """The second pass as the first solve's linear response to the new cylinder forces, at the constraint
+        states of the first pass (K.linear_response; exact while no row changes state, up to the age of the
+        factor). Returns False, MjData's constraint solution untouched, where a row would change state."""
+        d = self.data
+        self._qfrc_prev[:] = d.qfrc_actuator
+        self._force_prev[:] = d.actuator_force[:10]
+        _mj_fwdActuation(self.model, d)
+        efc_J, _, _, row_state, row_efc, efc_aref = self._rows()
+        if not K.linear_response(self._G, self._force_prev, d.actuator_force, self._qacc, efc_J, efc_aref, row_state,
+                                 row_efc, d.ne, d.nf, self._qn, self._dq_lin):
+            return False
+        K.apply_linear_response(self._lay, self._M, self._qfrc_prev, d.qfrc_actuator, self._dq_lin, d.qfrc_smooth,
+                                d.qfrc_constraint, self._qacc)
+        self.second_pass_stats[0] += 1
+        return True
 
     # ------------------------------------------------------------------ measurements
     def reference_lengths(self):

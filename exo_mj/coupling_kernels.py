@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+# the linear second pass's sums may be reordered (vectorised): its result is the same on every path that runs it
+_REASSOC = {"contract", "arcp", "nsz", "reassoc"}
 # mjtConstraintState.mjCNSTRSTATE_QUADRATIC; exo_mj.coupling checks it against MuJoCo's enum at import
 CNSTRSTATE_QUADRATIC = 1
 
@@ -237,6 +239,137 @@ def apply_force(avg, lay, ctrl_range, force, ctrl):
         force[i] = f
         ctrl[i] = f
     return clips
+
+
+@njit(cache=True)
+def active_set(efc_type, efc_id, row_state, row_efc, sig, save):
+    """The constraint rows and their solver states as one signature: save it into sig (save True), or compare
+    the present rows with the saved ones (save False; True where they are the same rows in the same states).
+
+    Args:
+        efc_type, efc_id: MjData.efc_type, efc_id (nefc,). row_state, row_efc: as :func:`hessian_mobility`.
+        sig: (1 + 3 capacity,) int64: the row count, then type, id and state per row (-1 where they did not fit).
+    """
+    n = row_state.size
+    identity = row_efc.size == 0
+    if save:
+        if 1 + 3 * n > sig.size:
+            sig[0] = -1
+            return False
+        sig[0] = n
+    elif sig[0] != n:
+        return False
+    for q in range(n):
+        r = q if identity else row_efc[q]
+        a, b, c = efc_type[r], efc_id[r], row_state[q]
+        j = 1 + 3 * q
+        if save:
+            sig[j], sig[j + 1], sig[j + 2] = a, b, c
+        elif sig[j] != a or sig[j + 1] != b or sig[j + 2] != c:
+            return False
+    return True
+
+
+@njit(cache=True)
+def force_response(H, Y, gear, G):
+    """G^T = H^-1 J_ten^T diag(gear), stored as G (n, nv; m/s^2 per N, row c: the accelerations per unit force of
+    actuator c at fixed constraint states), from :func:`hessian_mobility`'s factor L (in H) and Y = L^-1 J_ten^T
+    (back substitution). gear: (n,) the actuators' gear (their moment is gear x the tendon's Jacobian)."""
+    nv, n = Y.shape
+    for c in range(n):
+        for i in range(nv - 1, -1, -1):
+            s = Y[i, c]
+            for p in range(i + 1, nv):
+                s -= H[p, i] * G[c, p]
+            G[c, i] = s / H[i, i]
+        for i in range(nv):
+            G[c, i] *= gear[c]
+
+
+@njit(cache=True)
+def linear_response(G, force_prev, actuator_force, qacc, efc_J, efc_aref, row_state, row_efc, ne, nf, qn, dq):
+    """The response of MuJoCo's constraint solution to the change of the cylinder actuators' forces since the
+    first pass, at fixed constraint states: while no row changes state the solver's cost is quadratic in qacc, so
+    its minimum moves by exactly dqacc = H^-1 dtau = G dF, H = M + J^T D J over the quadratic rows
+    (:func:`hessian_mobility`, :func:`force_response`).
+
+    Args:
+        G: (n, nv) :func:`force_response`. force_prev: (n,) MjData.actuator_force of the cylinders at the first
+            pass; actuator_force: MjData.actuator_force now (N). qacc: (nv,) the first pass's accelerations.
+            efc_J: (nefc * nv,) dense constraint Jacobian; efc_aref: (nefc,) reference accelerations. row_state,
+            row_efc: the solver's row states (as :func:`hessian_mobility`). ne, nf: MjData.ne, nf (equality and
+            friction-loss rows lead the efc order).
+        qn, dq: (nv,) out: qacc + dqacc and dqacc.
+    Returns True where every row keeps its state at qacc + dqacc (then :func:`apply_linear_response` is exact,
+    up to the age of G); False where one would change or friction-loss rows are present (then the solver must run).
+    """
+    n, nv = G.shape
+    if nf > 0:
+        return False
+    for i in range(nv):
+        dq[i] = 0.0
+    for c in range(n):  # along G's rows: nv independent sums
+        df = actuator_force[c] - force_prev[c]
+        for i in range(nv):
+            dq[i] += G[c, i] * df
+    for i in range(nv):
+        qn[i] = qacc[i] + dq[i]
+    # an inequality row (pyramidal contact, limit) is quadratic below jar = J qacc - aref = 0, satisfied at and
+    # above it; equality rows (the first ne) are always quadratic. Four rows at a time: four independent sums
+    identity = row_efc.size == 0
+    nr = row_state.size
+    q = 0
+    while q + 4 <= nr:
+        r0, r1, r2, r3 = (q, q + 1, q + 2, q + 3) if identity else (row_efc[q], row_efc[q + 1], row_efc[q + 2],
+                                                                     row_efc[q + 3])
+        b0, b1, b2, b3 = r0 * nv, r1 * nv, r2 * nv, r3 * nv
+        j0 = j1 = j2 = j3 = 0.0
+        for i in range(nv):
+            x = qn[i]
+            j0 += efc_J[b0 + i] * x
+            j1 += efc_J[b1 + i] * x
+            j2 += efc_J[b2 + i] * x
+            j3 += efc_J[b3 + i] * x
+        if not (_keeps(j0, r0, q, efc_aref, row_state, ne) and _keeps(j1, r1, q + 1, efc_aref, row_state, ne)
+                and _keeps(j2, r2, q + 2, efc_aref, row_state, ne) and _keeps(j3, r3, q + 3, efc_aref, row_state, ne)):
+            return False
+        q += 4
+    while q < nr:
+        r = q if identity else row_efc[q]
+        j0 = 0.0
+        for i in range(nv):
+            j0 += efc_J[r * nv + i] * qn[i]
+        if not _keeps(j0, r, q, efc_aref, row_state, ne):
+            return False
+        q += 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _keeps(j, r, q, efc_aref, row_state, ne):
+    """Row r (the solver's row q) keeps its state at J_r qacc = j."""
+    return r < ne or ((j < efc_aref[r]) == (row_state[q] == CNSTRSTATE_QUADRATIC))
+
+
+@njit(cache=True)
+def apply_linear_response(lay, M, qfrc_prev, qfrc_actuator, dq, qfrc_smooth, qfrc_constraint, qacc):
+    """Write :func:`linear_response`'s dqacc (dq, nv) into the MjData arrays (nv,) in place: with dtau =
+    qfrc_actuator - qfrc_prev (the actuator force now and at the first pass), qacc += dq, qfrc_smooth += dtau and
+    qfrc_constraint += M dq - dtau, so that mj_implicit integrates qfrc_smooth + qfrc_constraint = M qacc as after
+    a solve. M: MjData.M (CSR lower triangle, :func:`make_layout`'s rows)."""
+    nv = qacc.size
+    for i in range(nv):
+        dtau = qfrc_actuator[i] - qfrc_prev[i]
+        qfrc_smooth[i] += dtau
+        qacc[i] += dq[i]
+        qfrc_constraint[i] -= dtau
+    for i in range(nv):  # M symmetric, stored as its lower triangle
+        adr = lay[LAY_M_ROWADR, i]
+        for p in range(adr, adr + lay[LAY_M_ROWNNZ, i]):
+            j = lay[LAY_M_COLIND, p]
+            qfrc_constraint[i] += M[p] * dq[j]
+            if j != i:
+                qfrc_constraint[j] += M[p] * dq[i]
 
 
 @njit(cache=True)

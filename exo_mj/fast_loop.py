@@ -39,13 +39,15 @@ _STAGE_NONE = 0  # mjSTAGE_NONE, compiled in (checked against the bindings in Fa
 _mj_forward = mjc.external("mj_forward")
 _mj_forwardSkip = mjc.external("mj_forwardSkip")
 _mj_implicit = mjc.external("mj_implicit")
+_mj_fwdActuation = mjc.external("mj_fwdActuation")
 _mj_checkPos = mjc.external("mj_checkPos")
 _mj_checkVel = mjc.external("mj_checkVel")
 _mj_checkAcc = mjc.external("mj_checkAcc")
 
 # integer state / settings (iv) and float state / settings (fv) of run_chunk
 (I_STEPS, I_CLIPS, I_HAVE_PREV, I_JREF, I_STEP, I_NTOTAL, I_EVERY, I_RECK, I_BAD, I_COUPLE, I_INTERVAL, I_INTEG,
- I_NSUB, I_LAW, I_AHEAD, I_REFLAST, I_STAGE_VEL, I_LAWSTEPS, I_FB, I_NV, I_MKUP, NI) = range(22)
+ I_NSUB, I_LAW, I_AHEAD, I_REFLAST, I_STAGE_VEL, I_LAWSTEPS, I_FB, I_NV, I_MKUP, I_LINEAR, I_HFACT, I_LINSTEPS,
+ I_XREFRESH, NI) = range(26)
 (F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, F_PRABOVE, F_STEPTOL,
  NF) = range(14)
 # return codes
@@ -66,35 +68,53 @@ def _inside(off, width, count, size):
     return off >= 0 and off % width == 0 and off // width + count <= size
 
 
+_O = mjc.OFFS  # indices into DataLayout.offs (compile-time constants below)
+_O_NEFC, _O_NISLAND, _O_NE, _O_NF, _O_ARENA = _O["nefc"], _O["nisland"], _O["ne"], _O["nf"], _O["arena"]
+_O_EFC_J, _O_EFC_D, _O_EFC_STATE, _O_IEFC_D, _O_IEFC_STATE, _O_MAP = (_O["efc_J"], _O["efc_D"], _O["efc_state"],
+                                                                     _O["iefc_D"], _O["iefc_state"],
+                                                                     _O["map_iefc2efc"])
+_O_EFC_TYPE, _O_EFC_ID, _O_EFC_AREF = _O["efc_type"], _O["efc_id"], _O["efc_aref"]
+
+
 @njit(cache=True)
 def _constraint_rows(efc, nv):
-    """(ok, nefc, efc_J (nefc * nv,), row_D, row_state, row_efc) of the last constraint solve from the MjData arena
-    (see mjc.DataLayout); ok False where an address is outside the arena or misaligned."""
+    """(ok, nefc, efc_J (nefc * nv,), row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf) of the last
+    constraint solve from the MjData arena (see mjc.DataLayout); ok False where an address is outside the arena
+    or misaligned."""
     ints, words, arena_f, arena_i, offs = efc
-    nefc = ints[offs[0]]
-    nisland = ints[offs[1]]
-    base = np.int64(words[offs[2]])
+    nefc = ints[offs[_O_NEFC]]
+    nisland = ints[offs[_O_NISLAND]]
+    ne = ints[offs[_O_NE]]
+    nf = ints[offs[_O_NF]]
+    base = np.int64(words[offs[_O_ARENA]])
     ok = nefc >= 0
     # offsets (bytes) in the arena of efc_J and of the rows' D, state and efc index (islands: the iefc arrays)
-    jj = np.int64(words[offs[3]]) - base
+    jj = np.int64(words[offs[_O_EFC_J]]) - base
+    tt = np.int64(words[offs[_O_EFC_TYPE]]) - base
+    ii = np.int64(words[offs[_O_EFC_ID]]) - base
+    rr = np.int64(words[offs[_O_EFC_AREF]]) - base
     if nisland:
-        dd = np.int64(words[offs[6]]) - base
-        ss = np.int64(words[offs[7]]) - base
-        mm = np.int64(words[offs[8]]) - base
+        dd = np.int64(words[offs[_O_IEFC_D]]) - base
+        ss = np.int64(words[offs[_O_IEFC_STATE]]) - base
+        mm = np.int64(words[offs[_O_MAP]]) - base
     else:
-        dd = np.int64(words[offs[4]]) - base
-        ss = np.int64(words[offs[5]]) - base
+        dd = np.int64(words[offs[_O_EFC_D]]) - base
+        ss = np.int64(words[offs[_O_EFC_STATE]]) - base
         mm = np.int64(0)
     if nefc:
         ok = ok and _inside(jj, 8, nefc * nv, arena_f.size) and _inside(dd, 8, nefc, arena_f.size)
         ok = ok and _inside(ss, 4, nefc, arena_i.size) and (nisland == 0 or _inside(mm, 4, nefc, arena_i.size))
+        ok = ok and _inside(tt, 4, nefc, arena_i.size) and _inside(ii, 4, nefc, arena_i.size)
+        ok = ok and _inside(rr, 8, nefc, arena_f.size)
     if not ok or nefc == 0:
-        return ok, 0, arena_f[:0], arena_f[:0], arena_i[:0], arena_i[:0]
+        return (ok, 0, arena_f[:0], arena_f[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_f[:0],
+                ne, nf)
     efc_J = arena_f[jj // 8: jj // 8 + nefc * nv]
     row_D = arena_f[dd // 8: dd // 8 + nefc]
     row_state = arena_i[ss // 4: ss // 4 + nefc]
     row_efc = arena_i[mm // 4: mm // 4 + nefc] if nisland else arena_i[:0]
-    return True, nefc, efc_J, row_D, row_state, row_efc
+    return (True, nefc, efc_J, row_D, row_state, row_efc, arena_i[tt // 4: tt // 4 + nefc],
+            arena_i[ii // 4: ii // 4 + nefc], arena_f[rr // 8: rr // 8 + nefc], ne, nf)
 
 
 @njit(cache=True)
@@ -103,16 +123,22 @@ def _mobility(adr, mjv, efc, sa, iv, fv):
     H is not positive definite (as CoupledSimulation._refresh_mobility). Returns (code, qacc0): qacc0 the
     accelerations at the applied force (MjData.qacc, or its saved copy after the probes)."""
     m, d = adr[0], adr[1]
-    qpos, qvel, qacc, qfrc_applied, ctrl, ten_J, ten_length, ten_velocity, Mm, subtree_com, xpos, qfrc_actuator = mjv
+    qpos, qvel, qacc, qfrc_applied, ctrl, ten_J, ten_length, ten_velocity, Mm, subtree_com, xpos, qfrc_actuator = \
+        mjv[:12]
     lay, jac, A, mob_scale, H, Y, qacc_copy, dq, no_map = sa[2], sa[6], sa[8], sa[11], sa[12], sa[13], sa[14], \
         sa[15], sa[16]
-    ok, nefc, efc_J, row_D, row_state, row_efc = _constraint_rows(efc, iv[I_NV])
+    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, _, _, _ = _constraint_rows(efc, iv[I_NV])
     if not ok:
         return LAYOUT_ERROR, qacc
     if nefc == 0:
         row_efc = no_map
     if K.hessian_mobility(ten_J, lay, jac, mob_scale, Mm, efc_J, row_D, row_state, row_efc, H, Y, A):
+        # the factor serves the linear second pass while the rows stay these
+        iv[I_HFACT] = 1 if K.active_set(efc_type, efc_id, row_state, row_efc, sa[20], True) else 0
+        if iv[I_HFACT] != 0:
+            K.force_response(H, Y, sa[22], sa[21])
         return OK, qacc
+    iv[I_HFACT] = 0
     # finite differences of the forward dynamics, one-sided, FD probe on each actuator in turn
     K.tendon_jacobian(ten_J, lay, jac)
     nv = qacc.size
@@ -183,6 +209,44 @@ def _hydraulics(ha, iv, fv):
 
 
 @njit(cache=True)
+def _factor_stale(efc, sa, iv):
+    """(code, stale): whether the constraint rows or their states differ from those of the last refresh, whose
+    Hessian factor the linear second pass would use (then the caller refreshes the mobility now)."""
+    ok, nefc, _, _, row_state, row_efc, efc_type, efc_id, _, _, _ = _constraint_rows(efc, iv[I_NV])
+    if not ok:
+        return LAYOUT_ERROR, False
+    if K.active_set(efc_type, efc_id, row_state, row_efc if nefc else sa[16], sa[20], False):
+        return OK, False
+    iv[I_XREFRESH] += 1
+    return OK, True
+
+
+@njit(cache=True)
+def _linear_second_pass(adr, mjv, efc, sa, iv):
+    """The second pass as the first solve's linear response to the new cylinder forces (CoupledSimulation.step,
+    K.linear_response). Returns OK where it was taken, LAYOUT_ERROR, or -1 where a row would change state (then
+    the caller runs MuJoCo's solver)."""
+    m, d = adr[0], adr[1]
+    qacc, Mm, qfrc_actuator, qfrc_smooth, qfrc_constraint, actuator_force = (mjv[2], mjv[8], mjv[11], mjv[12],
+                                                                             mjv[13], mjv[14])
+    lay, no_map, qfrc_prev, qn, dq, G, force_prev = sa[2], sa[16], sa[17], sa[18], sa[19], sa[21], sa[23]
+    for i in range(qacc.size):
+        qfrc_prev[i] = qfrc_actuator[i]
+    for i in range(force_prev.size):
+        force_prev[i] = actuator_force[i]
+    _mj_fwdActuation(m, d)
+    ok, nefc, efc_J, _, row_state, row_efc, _, _, efc_aref, ne, nf = _constraint_rows(efc, iv[I_NV])
+    if not ok:
+        return LAYOUT_ERROR
+    if not K.linear_response(G, force_prev, actuator_force, qacc, efc_J, efc_aref, row_state,
+                             row_efc if nefc else no_map, ne, nf, qn, dq):
+        return -1
+    K.apply_linear_response(lay, Mm, qfrc_prev, qfrc_actuator, dq, qfrc_smooth, qfrc_constraint, qacc)
+    iv[I_LINSTEPS] += 1
+    return OK
+
+
+@njit(cache=True)
 def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
     """Up to nmax body steps: settling (record False: the reference held at t = 0, until the time reaches 0) or the
     recorded run (record True: a sample every iv[I_EVERY] steps, I_NTOTAL steps in all, sample I_RECK next).
@@ -195,7 +259,8 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
     F_*), updated in place. Returns (code, steps done): OK, or the code of what Python must handle.
     """
     m, d = adr[0], adr[1]
-    qpos, qvel, qacc, qfrc_applied, ctrl, ten_J, ten_length, ten_velocity, Mm, subtree_com, xpos, qfrc_actuator = mjv
+    qpos, qvel, qacc, qfrc_applied, ctrl, ten_J, ten_length, ten_velocity, Mm, subtree_com, xpos, qfrc_actuator = \
+        mjv[:12]
     (ref_qpos, ref_lengths, lay, kbc, balance, l_min, jac, jac_prev, A, force, ctrl_range, mob_scale) = sa[:12]
     y, U, hA, S = ha[0], ha[1], ha[2], ha[3]
     avg, avg_g = ha[9], ha[10]
@@ -203,6 +268,7 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
     glob, cyl, joint, qpos_rec, rec_idx, rec_lengths, rec_qpos, bounds = rec
     dt = fv[F_DT]
     couple = iv[I_COUPLE] != 0
+    linear = couple and iv[I_LINEAR] != 0
     interval = iv[I_INTERVAL]
     stage_vel = np.int32(iv[I_STAGE_VEL])
     last = iv[I_REFLAST]
@@ -233,7 +299,12 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
         _mj_checkVel(m, d)
         _mj_forwardSkip(m, d, np.int32(_STAGE_NONE), np.int32(1))  # mj_forward without the sensors
         qacc0 = qacc
-        if couple and iv[I_STEPS] % interval == 0:
+        refresh = couple and iv[I_STEPS] % interval == 0
+        if linear and not refresh and iv[I_HFACT] != 0:
+            code, refresh = _factor_stale(efc, sa, iv)
+            if code != OK:
+                return code, done
+        if refresh:
             code, qacc0 = _mobility(adr, mjv, efc, sa, iv, fv)
             if code != OK:
                 return code, done
@@ -253,9 +324,17 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
         if code != OK:
             return code, done
         iv[I_CLIPS] += K.apply_force(avg, lay, ctrl_range, force, ctrl)
-        # positions and velocities are those of mj_forward above: actuation and acceleration with the new force,
-        # then integrate (what mj_step would do, without a second full pass)
-        _mj_forwardSkip(m, d, stage_vel, np.int32(1))
+        # positions and velocities are those of mj_forward above: the constraint solution's linear response to the
+        # new force, or actuation, acceleration and a constraint solve with it; then integrate (what mj_step would
+        # do, without a second full pass)
+        taken = False
+        if linear and iv[I_HFACT] != 0:
+            code = _linear_second_pass(adr, mjv, efc, sa, iv)
+            if code == LAYOUT_ERROR:
+                return code, done
+            taken = code == OK
+        if not taken:
+            _mj_forwardSkip(m, d, stage_vel, np.int32(1))
         _mj_checkAcc(m, d)
         _mj_implicit(m, d)
         bad = K.first_nonfinite(qpos, qvel)
@@ -374,12 +453,14 @@ class FastStepper:
         L = self.layout
         self.adr = np.array([m._address, d._address], dtype=np.int64)
         self.mjv = (d.qpos, d.qvel, d.qacc, d.qfrc_applied, d.ctrl, d.ten_J, d.ten_length, d.ten_velocity, d.M,
-                    d.subtree_com, d.xpos, d.qfrc_actuator)
+                    d.subtree_com, d.xpos, d.qfrc_actuator, d.qfrc_smooth, d.qfrc_constraint,
+                    d.actuator_force)
         self.efc = (L.ints, L.words, L.arena_f, L.arena_i, L.offs)
         nv = m.nv
         self.sa = (sim._ref_qpos, sim._ref_lengths, sim._lay, sim._kbc, sim.balance, sim.l_min, sim._jac,
                    sim._jac_prev, sim.A, sim.force, sim._ctrl_range, sim._mob_scale, sim._H, sim._Y, sim._qacc0,
-                   sim._dqacc, np.zeros(0, dtype=np.int32))
+                   sim._dqacc, np.zeros(0, dtype=np.int32), sim._qfrc_prev, sim._qn, sim._dq_lin,
+                   sim._active_set, sim._G, sim._gear, sim._force_prev)
         f0, yp, fp = hs._jac_scratch
         self._mk_open = hs._mk_open.copy()
         self.ha = (hs.y, hs.U, hs.A, hs.S, hs.G, hs.D, hs.work, hs.O, hs.OG, hs.avg, hs.avg_g, hs.ledger_d,
@@ -432,6 +513,9 @@ class FastStepper:
         iv[I_STEPS] = s._steps
         iv[I_CLIPS] = s.ctrl_clips
         iv[I_HAVE_PREV] = 1 if s._have_jac_prev else 0
+        iv[I_HFACT] = 1 if s._h_factor else 0
+        iv[I_LINEAR] = 1 if s.second_pass == "linear" else 0
+        iv[I_LINSTEPS], iv[I_XREFRESH] = s.second_pass_stats
         iv[I_JREF] = hs.jacobian_refreshes
         fv[F_TIME] = s.time
         fv[F_HT] = hs.t
@@ -450,6 +534,8 @@ class FastStepper:
         s._steps = int(iv[I_STEPS])
         s.ctrl_clips = int(iv[I_CLIPS])
         s._have_jac_prev = bool(iv[I_HAVE_PREV])
+        s._h_factor = bool(iv[I_HFACT])
+        s.second_pass_stats[:] = iv[I_LINSTEPS], iv[I_XREFRESH]
         hs.jacobian_refreshes = int(iv[I_JREF])
         s.time = float(fv[F_TIME])
         hs.t = float(fv[F_HT])

@@ -29,6 +29,7 @@ FUNCTIONS = {
     "mj_forward": types.void(_VOIDP, _VOIDP),
     "mj_forwardSkip": types.void(_VOIDP, _VOIDP, types.int32, types.int32),
     "mj_implicit": types.void(_VOIDP, _VOIDP),
+    "mj_fwdActuation": types.void(_VOIDP, _VOIDP),
     "mj_checkPos": types.void(_VOIDP, _VOIDP),
     "mj_checkVel": types.void(_VOIDP, _VOIDP),
     "mj_checkAcc": types.void(_VOIDP, _VOIDP),
@@ -36,8 +37,11 @@ FUNCTIONS = {
     "mj_contactForce": types.void(_VOIDP, _VOIDP, types.int32, _VOIDP),  # exo_mj/contact_kernels.py
 }
 #: the mjData fields the loop reads through :class:`DataLayout` (ints, then pointers into the arena)
-INT_FIELDS = ("nefc", "nisland")
-POINTER_FIELDS = ("efc_J", "efc_D", "efc_state", "iefc_D", "iefc_state", "map_iefc2efc")
+INT_FIELDS = ("nefc", "nisland", "ne", "nf")
+POINTER_FIELDS = ("efc_J", "efc_D", "efc_state", "iefc_D", "iefc_state", "map_iefc2efc", "efc_type", "efc_id",
+                  "efc_aref")
+#: the index in DataLayout.offs of each field
+OFFS = {f: i for i, f in enumerate((*INT_FIELDS, "arena", *POINTER_FIELDS))}
 
 
 def version():

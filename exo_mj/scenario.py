@@ -145,6 +145,11 @@ class Sim(_Section):
                                 "scale of every state that carries the load, else two sub-steps (0: always the "
                                 "sub-steps). 3e-4 keeps the stand-up and the walk as close to RK4 at 31 us as the "
                                 "sub-steps alone (docs/integrators.md)", lo_open=False)
+    second_pass: str = key("linear", doc="the body's answer to the new cylinder forces within a body step: "
+                           "linear = the first constraint solve's response, linear in the force through the "
+                           "constraint Hessian of the last mobility refresh, exact while no contact or limit row "
+                           "changes state (where one would, the solver runs); solve = MuJoCo's constraint solver "
+                           "again (docs/coupling.md, \"The second pass\")", choices=("linear", "solve"))
     jacobian_refresh: float = key(1.6e-2, "s", 0.0, 1.0, "rosw: largest age of the block Jacobian (8 or 16 ms: "
                                   "the stand-up and walk agree within 1e-5 of range)")
     merson_rtol: float = key(1e-7, "-", 0.0, 1e-2, "RK-Merson relative tolerance")
@@ -153,7 +158,7 @@ class Sim(_Section):
                         "tendon-space mobility, or explicit (rod velocity held over the step)",
                         choices=("mobility", "explicit"))
     mobility_interval: int = key(4, "steps", 0, 100, "body steps between refreshes of the constrained mobility "
-                                 "(1 = every step; 4 stays within 0.15 % of it)")
+                                 "(1 = every step; 4 stays within 1e-3 of range of it, docs/coupling.md)")
     settle_time: float = key(0.3, "s", 0.0, 10.0, "unrecorded settling at the start posture", lo_open=False)
     record_rate: float = key(1000.0, "Hz", 0.0, 1e5, "time-series sampling rate")
     metrics_skip: float = key(0.2, "s", 0.0, 100.0, "tracking metrics ignore the first seconds", lo_open=False)

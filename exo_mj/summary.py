@@ -57,6 +57,7 @@ def summarize(sc, mode, result, wall, status):
         "jacobian_refresh_s": sc.sim.jacobian_refresh if sc.sim.integrator == "rosw" else None,
         "hydraulic_steps": _hydraulic_steps(sc, hs),
         "mobility_method": info.get("mobility_method"),
+        "second_pass": info.get("second_pass"),
         "hydraulic_states": info["hydraulic_states"], "fidelity": sc.sim.fidelity,
         "coupling": sc.sim.coupling if info.get("model") else "prescribed loads (rods as ODE states)",
         "cylinders": cyl,

@@ -90,6 +90,30 @@ def test_step_size_choice_agrees_with_the_sub_steps(standup_run):
     assert compared > 100
 
 
+def test_linear_second_pass_agrees_with_the_solve_at_every_step(standup_run):
+    """The default second pass (sim.second_pass = "linear": the first constraint solve's linear response to the new
+    force, the mobility and its factor refreshed every 4th step and wherever the constraint rows or their states
+    change) against MuJoCo's solve at every step with the mobility refreshed every step, the most exact coupling
+    of the former path, over the whole stand-up: every recorded channel within 1e-4 of its range (measured 1.1e-5;
+    the former default, the solve with the mobility every 4th step, is 2.5e-3 from the same reference, the supply
+    pressure, forces 1.8e-3: docs/coupling.md). The summary counts the passes."""
+    summary, run = standup_run
+    passes = summary["second_pass"]
+    assert passes["method"] == "linear" and passes["body_steps"] == 6000
+    assert passes["linear"] > 0.99 * passes["body_steps"], passes
+    rec, hs, info, err = simulate_body(_scenario('sim.second_pass="solve"', "sim.mobility_interval=1"))
+    assert err is None and info["second_pass"]["linear"] == 0
+    ref = rec.channels()
+    compared = 0
+    for key, now in run.channels.items():
+        rng = np.ptp(ref[key])
+        if key == "time" or rng == 0.0:
+            continue
+        assert np.sqrt(np.mean((now - ref[key]) ** 2)) < 1e-4 * rng, key
+        compared += 1
+    assert compared > 100
+
+
 def test_start_from_the_static_loads(standup_run):
     """After the equilibrium start and settling, the big static loads (knees, ankles) are those of the squat's
     statics (feet as the base, exo_mj.body.static_joint_torques) within 10 %."""
@@ -255,6 +279,56 @@ def test_hessian_mobility_equals_finite_differences():
         getattr(sparse.data, name)[:] = getattr(d, name)
     mujoco.mj_forward(sparse.model, sparse.data)
     np.testing.assert_allclose(sparse.measure_mobility("hessian"), a_h, rtol=0, atol=1e-12 * np.abs(a_h).max())
+
+
+def test_linear_second_pass_is_the_constraint_solve_at_fixed_states():
+    """The linear second pass (sim.second_pass = "linear") against MuJoCo's own solve, 0.3 s into the stand-up (48
+    contact rows), with a fresh Hessian factor: a change dF of the ten cylinder forces (alternating signs, 10 N to
+    10 kN) either keeps every constraint row in its state, and then the accelerations are the solver's to 1e-8 of
+    their change (measured 1e-14 at 10 and 100 N) and M qacc = qfrc_smooth + qfrc_constraint holds for the
+    integrator, or it changes some rows' states in the solve (12 and 38 rows at 1 and 10 kN, where the linear answer
+    would be 6 % and 95 % off), and then the linear check says so: the solver must run."""
+    import mujoco
+
+    from exo_mj import coupling_kernels as K
+
+    sim = _coupled_sim()
+    for _ in range(600):
+        sim.step()
+    m, d = sim.model, sim.data
+    mujoco.mj_forward(m, d)
+    sim._refresh_mobility()
+    assert sim._h_factor and d.nefc >= 48
+    states = (d.iefc_state if d.nisland else d.efc_state).copy()
+    pattern = np.array([1.0, -1.0] * 5)
+    kept = changed = 0
+    for scale in (10.0, 100.0, 1e3, 1e4):
+        solved, lin = mujoco.MjData(m), mujoco.MjData(m)
+        for x in (solved, lin):
+            mujoco.mj_copyData(x, m, d)
+            x.ctrl[:10] += scale * pattern
+        mujoco.mj_forwardSkip(m, solved, mujoco.mjtStage.mjSTAGE_VEL, 1)
+        same = np.array_equal(solved.iefc_state if solved.nisland else solved.efc_state, states)
+        qfrc_prev, force_prev = lin.qfrc_actuator.copy(), lin.actuator_force[:10].copy()
+        mujoco.mj_fwdActuation(m, lin)
+        rows = (lin.iefc_state, lin.map_iefc2efc) if lin.nisland else (lin.efc_state, np.zeros(0, np.int32))
+        qn, dq = np.zeros(m.nv), np.zeros(m.nv)
+        ok = K.linear_response(sim._G, force_prev, lin.actuator_force, lin.qacc, lin.efc_J, lin.efc_aref, *rows,
+                               lin.ne, lin.nf, qn, dq)
+        assert ok == same, scale
+        if not ok:
+            changed += 1
+            continue
+        kept += 1
+        K.apply_linear_response(sim._lay, lin.M, qfrc_prev, lin.qfrc_actuator, dq, lin.qfrc_smooth,
+                                lin.qfrc_constraint, lin.qacc)
+        change = np.abs(solved.qacc - d.qacc).max()
+        assert np.abs(lin.qacc - solved.qacc).max() <= 1e-8 * change, scale
+        ma = np.zeros(m.nv)
+        mujoco.mj_mulM(m, lin, ma, lin.qacc)
+        total = lin.qfrc_smooth + lin.qfrc_constraint
+        assert np.abs(ma - total).max() <= 1e-9 * np.abs(total).max(), scale
+    assert kept >= 2 and changed >= 1, (kept, changed)
 
 
 def test_mobility_falls_back_to_finite_differences_for_elliptic_cones():

@@ -47,10 +47,13 @@ def test_mujoco_internals_the_c_call_path_assumes():
     assert why == "", f"the C-call path of exo_mj.fast_loop cannot run with this MuJoCo: {why}"
     lay = mjc.DataLayout(d)
     assert lay.check_arrays(d), "mjData's constraint-array pointers are not where mujoco.introspect puts them"
-    ok, nefc, efc_J, row_D, row_state, row_efc = _constraint_rows(
+    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf = _constraint_rows(
         (lay.ints, lay.words, lay.arena_f, lay.arena_i, lay.offs), model.nv)
-    assert ok and nefc == d.nefc
+    assert ok and nefc == d.nefc and (ne, nf) == (d.ne, d.nf)
     np.testing.assert_array_equal(efc_J, d.efc_J.ravel())
+    np.testing.assert_array_equal(efc_type, d.efc_type)
+    np.testing.assert_array_equal(efc_id, d.efc_id)
+    np.testing.assert_array_equal(efc_aref, d.efc_aref)
     if d.nisland:
         np.testing.assert_array_equal(row_D, d.iefc_D)
         np.testing.assert_array_equal(row_state, d.iefc_state)

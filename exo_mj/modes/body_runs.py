@@ -41,7 +41,8 @@ def build_body_simulation(sc, stepping="auto"):
                             coupling=s.coupling, balance_k=sc.balance.stiffness, balance_c=sc.balance.damping,
                             pressure_setpoint=sc.hydraulics.pressure_setpoint, mobility_interval=s.mobility_interval,
                             integrator=s.integrator, jacobian_refresh=s.jacobian_refresh,
-                            valve_type=sc.hydraulics.valve_type, stepping=stepping, step_tolerance=s.step_tolerance)
+                            valve_type=sc.hydraulics.valve_type, stepping=stepping, step_tolerance=s.step_tolerance,
+                            second_pass=s.second_pass)
     law = make_pressure_law(sc.hydraulics, sim.hs, dt)
     if law.updates:  # the constant law never touches the setting: no call at all
         law.bind_body(ref.lengths, dt)
@@ -161,6 +162,7 @@ def simulate_body(sc, progress=None, stepping="auto"):
     if sim.stepping_reason:
         info["stepping_reason"] = sim.stepping_reason
     t_loop = time.perf_counter()
+    steps_before = sim._steps
     try:
         if fast:
             _run_fast(sim, n_steps, every, rec, rec_idx, ref_lengths, ref_qpos, bounds, check, progress)
@@ -171,11 +173,19 @@ def simulate_body(sc, progress=None, stepping="auto"):
     except KeyboardInterrupt as exc:
         error = ("interrupted", exc)
     info["loop_wall_time_s"] = time.perf_counter() - t_loop
+    info["second_pass"] = second_pass_summary(sim, sim._steps - steps_before)
     info["pressure_law"] = sim.law_summary()
     info["warnings"] = sim.mujoco_warnings()
     if sim.ctrl_clips:
         info["warnings"]["cylinder force beyond the 210 bar ctrlrange (steps)"] = sim.ctrl_clips
     return RunResult(rec, sim.hs, info, error)
+
+
+def second_pass_summary(sim, steps):
+    """How the ``steps`` body steps of the recorded run answered the new cylinder forces (sim.second_pass)."""
+    linear, extra = (int(v) for v in sim.second_pass_stats)
+    return {"method": sim.second_pass, "body_steps": steps, "linear": linear, "solved": steps - linear,
+            "linear_share": linear / steps if steps else None, "extra_mobility_refreshes": extra}
 
 
 def _run_fast(sim, n_steps, every, rec, rec_idx, ref_lengths, ref_qpos, bounds, check, progress):
