@@ -4,8 +4,9 @@
   the default stepping (the compiled loop of exo_mj.fast_loop);
 * the same run with ``stepping="python"`` (one Python call per body step, the path before issue 13), so that the
   before / after ratio comes from the same run;
-* the same run with ``sim.step_tolerance = 0`` (every body step as two hydraulic sub-steps, the stepping before the
-  step-size choice), for the same reason;
+* the same run with the overrides of ``--before`` (default ``sim.second_pass="solve"``: MuJoCo's constraint solver
+  as the second pass of every body step, the stepping before the linear second pass; session 9 compared
+  ``sim.step_tolerance=0.0``), for the same reason;
 * MuJoCo only: the same model with the 10 tendon motors turned into MuJoCo's built-in position actuators
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep (Python loop over
   ``mj_step``, as a user of the bindings writes it) and the same loop compiled (``mj_step`` called from numba).
@@ -16,10 +17,10 @@ figure on a shared VM, by the CPU clock of the same runs' time loops (``*_cpu``:
 step's time goes in the compiled loop, each part timed alone in compiled loops at the same state. --cold adds a
 stand-up in a fresh process with an empty numba cache (compile time, then the real-time factor of its loop).
 Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--cold] [--repeats N] [--no-walk]
+       [--chunks R] [--before 'KEY=VALUE,...']
 """
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -249,11 +250,12 @@ def breakdown_python(sc, n=2000):
     return out
 
 
-def measure(sc, repeats):
+def measure(sc, before, repeats):
     """Median real-time factors of ``repeats`` alternating rounds (coupled, MuJoCo only, coupled on the Python
-    path, MuJoCo only compiled, coupled on the sub-steps alone) of the scenario ``sc``, after one warm-up round
-    (numba cache, MuJoCo), and every run. The ratios are per round, then the median."""
-    fixed = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, step_tolerance=0.0))
+    path, MuJoCo only compiled, coupled as ``before``, the same scenario with --before's overrides) of the scenario
+    ``sc``, after one warm-up round (numba cache, MuJoCo), and every run. The ratios are per round, then the
+    median."""
+    fixed = before
     coupled(sc), coupled(sc, "python"), mujoco_only(sc, compiled=True), coupled(fixed)
     rounds, cpu, subs = [], [], []
     for _ in range(repeats):  # alternate, so the VM's load drifts hit all alike
@@ -276,10 +278,10 @@ def measure(sc, repeats):
             "speedup_over_python_path": statistics.median(r[0] / r[2] for r in rounds),
             "mujoco_only_compiled_realtime_factor": med[3],
             "ratio_to_mujoco_only_compiled": statistics.median(r[0] / r[3] for r in rounds),
-            "sub_steps_only_realtime_factor": statistics.median(subs),
-            "sub_steps_only_ratio_to_mujoco_only": statistics.median(s / r[1] for s, r in zip(subs, rounds)),
-            "speedup_over_sub_steps_only": statistics.median(r[0] / s for s, r in zip(subs, rounds)),
-            "sub_steps_only_all_runs": subs,
+            "before_realtime_factor": statistics.median(subs),
+            "before_ratio_to_mujoco_only": statistics.median(s / r[1] for s, r in zip(subs, rounds)),
+            "speedup_over_before": statistics.median(r[0] / s for s, r in zip(subs, rounds)),
+            "before_all_runs": subs,
             "realtime_factor_all_runs": [r[0] for r in rounds], "mujoco_only_all_runs": [r[1] for r in rounds],
             "python_path_all_runs": [r[2] for r in rounds], "mujoco_only_compiled_all_runs": [r[3] for r in rounds],
             "ratio_per_pair": [r[0] / r[1] for r in rounds], "duration_s": sc.duration,
@@ -325,16 +327,16 @@ def _mujoco_chunks(sc, chunk=200):
     return np.diff(marks)
 
 
-def chunk_minima(sc, repeats):
+def chunk_minima(sc, before, repeats):
     """The steadier figure on a VM whose neighbours come in bursts: the same runs as measure(), alternating, each
     timed per chunk of 0.1 s of simulated time; each chunk's least time over the ``repeats`` runs, summed. Returns
-    the real-time factors of those sums (coupled, coupled on the sub-steps alone, MuJoCo alone) and their ratios."""
-    fixed = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, step_tolerance=0.0))
-    runs = {"coupled": [], "sub_steps_only": [], "mujoco_only": []}
+    the real-time factors of those sums (coupled, coupled as ``before``, MuJoCo alone) and their ratios."""
+    fixed = before
+    runs = {"coupled": [], "before": [], "mujoco_only": []}
     assert sc.sim.body_timestep * fl.FastStepper.CHUNK == 0.1
     nk = int(round(sc.duration / 0.1)) - 1
     for _ in range(repeats):
-        for name, scen in (("coupled", sc), ("sub_steps_only", fixed)):
+        for name, scen in (("coupled", sc), ("before", fixed)):
             clock = _ChunkClock()
             result = simulate_body(scen, progress=clock)
             assert result.error is None, result.error
@@ -342,11 +344,11 @@ def chunk_minima(sc, repeats):
         runs["mujoco_only"].append(_mujoco_chunks(sc)[1:nk + 1])
     best = {k: float(np.sum(np.min(np.array(v), axis=0))) for k, v in runs.items()}
     rtf = {k: nk * 0.1 / v for k, v in best.items()}
-    return {"realtime_factor": rtf["coupled"], "sub_steps_only_realtime_factor": rtf["sub_steps_only"],
+    return {"realtime_factor": rtf["coupled"], "before_realtime_factor": rtf["before"],
             "mujoco_only_realtime_factor": rtf["mujoco_only"],
             "ratio_to_mujoco_only": rtf["coupled"] / rtf["mujoco_only"],
-            "sub_steps_only_ratio_to_mujoco_only": rtf["sub_steps_only"] / rtf["mujoco_only"],
-            "speedup_over_sub_steps_only": rtf["coupled"] / rtf["sub_steps_only"], "repeats": repeats}
+            "before_ratio_to_mujoco_only": rtf["before"] / rtf["mujoco_only"],
+            "speedup_over_before": rtf["coupled"] / rtf["before"], "repeats": repeats}
 
 
 def cold(scenario="scenarios/standup.toml"):
@@ -377,15 +379,22 @@ def main():
     ap.add_argument("--cold", action="store_true", help="add a stand-up in a fresh process, empty numba cache")
     ap.add_argument("--chunks", type=int, default=0, metavar="R",
                     help="add the chunk-minimum figures (chunk_minima) of R alternating runs of each")
+    ap.add_argument("--before", default='sim.second_pass="solve"', metavar="OVERRIDES",
+                    help="comma-separated --set overrides of the 'before' runs (default: %(default)s)")
     args = ap.parse_args()
+    before = [o for o in args.before.split(",") if o]
+    walk = ["duration=3.6"]  # two strides
     sc = scn.load("scenarios/standup.toml")
-    out = measure(sc, args.repeats)
+    sc_before = scn.load("scenarios/standup.toml", before)
+    out = {"before_overrides": before, **measure(sc, sc_before, args.repeats)}
     if not args.no_walk:
-        out["walk"] = measure(scn.load("scenarios/walk.toml", ["duration=3.6"]), args.repeats)  # two strides
+        out["walk"] = measure(scn.load("scenarios/walk.toml", walk), scn.load("scenarios/walk.toml", walk + before),
+                              args.repeats)
     if args.chunks:
-        out["chunk_minima"] = chunk_minima(sc, args.chunks)
+        out["chunk_minima"] = chunk_minima(sc, sc_before, args.chunks)
         if not args.no_walk:
-            out["walk"]["chunk_minima"] = chunk_minima(scn.load("scenarios/walk.toml", ["duration=3.6"]), args.chunks)
+            out["walk"]["chunk_minima"] = chunk_minima(scn.load("scenarios/walk.toml", walk),
+                                                       scn.load("scenarios/walk.toml", walk + before), args.chunks)
     if args.profile:
         out["breakdown_us_per_body_step"] = breakdown(sc)
         out["breakdown_python_path_us_per_body_step"] = breakdown_python(sc)
