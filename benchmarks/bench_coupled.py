@@ -135,6 +135,15 @@ def _second_pass_n(m, d, n, stage):
 
 
 @njit(cache=False)
+def _linear_pass_n(adr, mjv, efc, sa, iv, n):
+    m, d = adr[0], adr[1]
+    for _ in range(n):
+        fl._linear_second_pass(adr, mjv, efc, sa, iv)
+        _mj_checkAcc(m, d)
+        _mj_implicit(m, d)
+
+
+@njit(cache=False)
 def _mobility_n(adr, mjv, efc, sa, iv, fv, n):
     for _ in range(n):
         fl._mobility(adr, mjv, efc, sa, iv, fv)
@@ -183,9 +192,14 @@ def breakdown(sc, n=2000):
         return best
 
     f = fast
+    if sim.second_pass == "linear" and sim._h_factor:
+        second = ("second pass, linear (the first solve's response) + mj_checkAcc + mj_implicit",
+                  lambda k: _linear_pass_n(f.adr, f.mjv, f.efc, f.sa, f.iv, k))
+    else:
+        second = ("MuJoCo mj_forwardSkip (new force) + mj_checkAcc + mj_implicit",
+                  lambda k: _second_pass_n(m_, d_, k, stage))
     out = {"MuJoCo mj_forward": per_call(lambda k: _forward_n(m_, d_, k)),
-           "MuJoCo mj_forwardSkip (new force) + mj_checkAcc + mj_implicit": per_call(
-               lambda k: _second_pass_n(m_, d_, k, stage)),
+           second[0]: per_call(second[1]),
            "mobility refresh (per step, 1 in mobility_interval)": per_call(
                lambda k: _mobility_n(f.adr, f.mjv, f.efc, f.sa, f.iv, f.fv, k)) / s.mobility_interval,
            "hydraulics (compiled sub-steps, Jacobian refreshes included)": per_call(
