@@ -2,9 +2,10 @@
 
 One call of :func:`run_chunk` runs up to ``nmax`` body steps with no Python in between: the balance spring, MuJoCo's
 forward pass (its C functions called from numba, :mod:`exo_mj.mjc`), the Hessian mobility refresh every
-``mobility_interval`` steps (the variable-size constraint arrays read from the MjData arena at the addresses
-MuJoCo stores in ``mjData``), the reference-feedback hook, the rod sync, the pressure law, the hydraulic sub-steps
-(ROS34PW2 with its Jacobian refreshes, or RK4), the force write, the second MuJoCo pass and the integration, the
+``mobility_interval`` steps and wherever the constraint rows change (the variable-size constraint arrays read from
+the MjData arena at the addresses MuJoCo stores in ``mjData``), the reference-feedback hook, the rod sync, the
+pressure law, the hydraulic sub-steps (ROS34PW2 with its Jacobian refreshes, or RK4), the force write, the second
+pass (the first solve's linear response, or MuJoCo's solver again: ``sim.second_pass``) and the integration, the
 finiteness check and, in a recorded run, the samples at the record rate. It returns to Python at the end of the
 chunk (progress, Ctrl-C) or with a code where Python must act (a divergence to raise, a sample beyond the physical
 bounds to name). The same kernels as the Python path (:meth:`CoupledSimulation.step`) run in the same order on the
