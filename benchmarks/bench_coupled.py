@@ -14,14 +14,17 @@ Prints the median real-time factors of --repeats alternating runs and their rati
 stand-up and (under "walk") two strides of the walk, by the wall clock (the real-time factors) and, as the steadier
 figure on a shared VM, by the CPU clock of the same runs' time loops (``*_cpu``: the hypervisor's steal left out);
 --json prints one JSON object. --profile adds where one body
-step's time goes in the compiled loop, each part timed alone in compiled loops at the same state. --cold adds a
+step's time goes in the compiled loop, each part timed alone in compiled loops at the same state; --profile-loop R
+adds the split measured inside the loop itself (a copy of the loop that counts the CPU's cycles between the parts
+of every body step, fast_loop.PROFILE_PARTS), for the default and --before, R whole stand-ups each. --cold adds a
 stand-up in a fresh process with an empty numba cache (compile time, then the real-time factor of its loop).
 Usage: .venv/bin/python benchmarks/bench_coupled.py [--json] [--profile] [--cold] [--repeats N] [--no-walk]
-       [--chunks R] [--before 'KEY=VALUE,...']
+       [--chunks R] [--profile-loop R] [--before 'KEY=VALUE,...']
 """
 
 import argparse
 import json
+import types as pytypes
 import math
 import os
 import statistics
@@ -34,7 +37,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from llvmlite import ir  # noqa: E402
 from numba import njit  # noqa: E402
+from numba import types as nbtypes  # noqa: E402
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
 
 from exo_mj import fast_loop as fl  # noqa: E402
 from exo_mj import mjc  # noqa: E402
@@ -365,6 +372,101 @@ def chunk_minima(sc, before, repeats):
             "speedup_over_before": rtf["coupled"] / rtf["before"], "repeats": repeats}
 
 
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's cycle counter (llvm.readcyclecounter: rdtsc on x86-64, a constant rate on current CPUs)."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return nbtypes.int64(), codegen
+
+
+_NPART = len(fl.PROFILE_PARTS)
+
+
+@njit(inline="always")
+def _counting_mark(iv, part):
+    """fast_loop._mark for the profiled loop: the cycles since the last mark into iv[I_PROF + part], the body
+    steps into iv[I_PROF + NPART], the stamp into iv[I_PROF + NPART + 1]."""
+    t = _cycles()
+    if part >= 0:
+        iv[fl.I_PROF + part] += t - iv[fl.I_PROF + _NPART + 1]
+        if part == _NPART - 1:
+            iv[fl.I_PROF + _NPART] += 1
+    iv[fl.I_PROF + _NPART + 1] = t
+
+
+@njit
+def _now():
+    return _cycles()
+
+
+def _cycle_rate(seconds=0.3):
+    """Cycles per second of _cycles against the wall clock."""
+    t0, c0 = time.perf_counter(), _now()
+    while time.perf_counter() - t0 < seconds:
+        pass
+    return (_now() - c0) / (time.perf_counter() - t0)
+
+
+def loop_profile(scenarios, repeats):
+    """Where a body step's time goes inside the compiled loop itself: a copy of fast_loop.run_chunk compiled here
+    with _mark counting the CPU's cycles between the parts of every body step (PROFILE_PARTS), the scenarios'
+    whole runs (settling and the recorded run) alternating ``repeats`` times with MuJoCo alone. For each scenario
+    (name -> scenario) the run with the fewest cycles per body step, its parts in us, and the median of the runs;
+    MuJoCo alone's least and median us per step of the same rounds."""
+    plain = fl.run_chunk.py_func
+    loops = {}
+
+    def profiled(kernel):
+        if id(kernel) not in loops:
+            g = dict(plain.__globals__)
+            g["_mark"] = _counting_mark
+            if kernel is not None:
+                g["_feedback"] = kernel
+            loops[id(kernel)] = (kernel, njit(cache=False)(pytypes.FunctionType(plain.__code__, g, "run_chunk_prof")))
+        return loops[id(kernel)][1]
+
+    steppers = []
+    init = fl.FastStepper.__init__
+
+    def init_and_keep(self, sim):
+        init(self, sim)
+        fb = sim.reference_feedback
+        self.fn = profiled(fb.kernel if fb is not None else None)
+        steppers.append(self)
+
+    fl.FastStepper.__init__ = init_and_keep
+    try:
+        rate = _cycle_rate()
+        runs = {name: [] for name in scenarios}
+        alone = []
+        for r in range(repeats + 1):  # the first round compiles
+            for name, sc in scenarios.items():
+                del steppers[:]
+                coupled(sc)
+                iv = max(steppers, key=lambda f: f.iv[fl.I_PROF + _NPART]).iv
+                per_step = iv[fl.I_PROF:fl.I_PROF + _NPART] / iv[fl.I_PROF + _NPART] / rate * 1e6
+                if r:
+                    runs[name].append(per_step)
+            if r:
+                sc = next(iter(scenarios.values()))
+                alone.append(sc.sim.body_timestep / mujoco_only(sc) * 1e6)
+    finally:
+        fl.FastStepper.__init__ = init
+    out = {"cycles_per_us": rate / 1e6, "repeats": repeats,
+           "mujoco_only_us_per_step": {"least": min(alone), "median": statistics.median(alone)}}
+    for name, rs in runs.items():
+        best = min(rs, key=lambda x: x.sum())
+        med = np.median(np.array(rs), axis=0)
+        out[name] = {"least_run_us_per_step": {p: float(v) for p, v in zip(fl.PROFILE_PARTS, best)},
+                     "least_run_whole_step_us": float(best.sum()),
+                     "median_us_per_step": {p: float(v) for p, v in zip(fl.PROFILE_PARTS, med)},
+                     "median_whole_step_us": float(np.median([x.sum() for x in rs]))}
+    return out
+
+
 def cold(scenario="scenarios/standup.toml"):
     """A stand-up in a fresh process with an empty numba cache directory: its compile time (outside the loop) and
     the real-time factor of its loop, against a warm run in a second fresh process on the now filled cache."""
@@ -393,6 +495,8 @@ def main():
     ap.add_argument("--cold", action="store_true", help="add a stand-up in a fresh process, empty numba cache")
     ap.add_argument("--chunks", type=int, default=0, metavar="R",
                     help="add the chunk-minimum figures (chunk_minima) of R alternating runs of each")
+    ap.add_argument("--profile-loop", type=int, default=0, metavar="R",
+                    help="add the in-loop split of a body step (loop_profile), R rounds, default and --before")
     ap.add_argument("--before", default='sim.second_pass="solve"', metavar="OVERRIDES",
                     help="comma-separated --set overrides of the 'before' runs (default: %(default)s)")
     args = ap.parse_args()
@@ -412,6 +516,8 @@ def main():
     if args.profile:
         out["breakdown_us_per_body_step"] = breakdown(sc)
         out["breakdown_python_path_us_per_body_step"] = breakdown_python(sc)
+    if args.profile_loop:
+        out["loop_profile"] = loop_profile({"default": sc, "before": sc_before}, args.profile_loop)
     if args.cold:
         out["cold_start"] = cold()
     print(json.dumps(out, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))

@@ -45,10 +45,15 @@ _mj_checkPos = mjc.external("mj_checkPos")
 _mj_checkVel = mjc.external("mj_checkVel")
 _mj_checkAcc = mjc.external("mj_checkAcc")
 
+#: the parts of a body step that :func:`_mark` separates (benchmarks/bench_coupled.py --profile-loop)
+PROFILE_PARTS = ("recording", "balance spring + MuJoCo's first pass", "mobility refresh + row check",
+                 "reference feedback + rod sync + pressure law", "hydraulics", "force write + second pass",
+                 "mj_checkAcc + mj_implicit + finiteness check")
+PROFILE_SLOTS = len(PROFILE_PARTS) + 2  # the parts' counts, the body steps, the last mark
 # integer state / settings (iv) and float state / settings (fv) of run_chunk
 (I_STEPS, I_CLIPS, I_HAVE_PREV, I_JREF, I_STEP, I_NTOTAL, I_EVERY, I_RECK, I_BAD, I_COUPLE, I_INTERVAL, I_INTEG,
  I_NSUB, I_LAW, I_AHEAD, I_REFLAST, I_STAGE_VEL, I_LAWSTEPS, I_FB, I_NV, I_MKUP, I_LINEAR, I_HFACT, I_LINSTEPS,
- I_XREFRESH, NI) = range(26)
+ I_XREFRESH, I_PROF, NI) = (*range(26), 26 + PROFILE_SLOTS)
 (F_TIME, F_HT, F_JACT, F_ROSWH, F_DT, F_H, F_JREFRESH, F_SUMCMD, F_TBAD, F_PROBE, F_MKBELOW, F_PRABOVE, F_STEPTOL,
  NF) = range(14)
 # return codes
@@ -209,6 +214,14 @@ def _hydraulics(ha, iv, fv):
     return OK
 
 
+@njit(cache=True, inline="always")
+def _mark(iv, part):
+    """The end of ``part`` (an index of PROFILE_PARTS; -1: a body step begins) of a body step: nothing here, so the
+    loop compiles it away; benchmarks/bench_coupled.py --profile-loop compiles a copy of the loop in which it adds
+    the CPU's cycles since the last mark to iv[I_PROF + part]."""
+    return None
+
+
 @njit(cache=True)
 def _factor_stale(efc, sa, iv):
     """(code, stale): whether the constraint rows or their states differ from those of the last refresh, whose
@@ -276,6 +289,7 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
     settle = not record
     done = 0
     while done < nmax:
+        _mark(iv, -1)
         t = fv[F_TIME]
         if settle:
             if not t < -1e-12:
@@ -295,10 +309,12 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
                 break
             k = min(max(int(round(t / dt)), 0), last)
         # ---- one body step (CoupledSimulation.step)
+        _mark(iv, 0)
         K.balance_force(ref_qpos, k, dt, lay, kbc, qpos, qvel, qfrc_applied, balance)
         _mj_checkPos(m, d)
         _mj_checkVel(m, d)
         _mj_forwardSkip(m, d, np.int32(_STAGE_NONE), np.int32(1))  # mj_forward without the sensors
+        _mark(iv, 1)
         qacc0 = qacc
         refresh = couple and iv[I_STEPS] % interval == 0
         if linear and not refresh and iv[I_HFACT] != 0:
@@ -310,6 +326,7 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
             if code != OK:
                 return code, done
         iv[I_STEPS] += 1
+        _mark(iv, 2)
         if iv[I_FB] != 0 and not settle:
             _feedback(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, *fb_args)
         K.sync_rods(dt, k, settle, couple, fv[F_HT], iv[I_HAVE_PREV] != 0, lay, ten_J, ten_length, ten_velocity,
@@ -321,9 +338,11 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
             if not settle:
                 iv[I_LAWSTEPS] += 1
                 fv[F_SUMCMD] += cmd
+        _mark(iv, 3)
         code = _hydraulics(ha, iv, fv)
         if code != OK:
             return code, done
+        _mark(iv, 4)
         iv[I_CLIPS] += K.apply_force(avg, lay, ctrl_range, force, ctrl)
         # positions and velocities are those of mj_forward above: the constraint solution's linear response to the
         # new force, or actuation, acceleration and a constraint solve with it; then integrate (what mj_step would
@@ -336,12 +355,14 @@ def run_chunk(nmax, record, adr, mjv, efc, sa, ha, law, rec, fb_args, iv, fv):
             taken = code == OK
         if not taken:
             _mj_forwardSkip(m, d, stage_vel, np.int32(1))
+        _mark(iv, 5)
         _mj_checkAcc(m, d)
         _mj_implicit(m, d)
         bad = K.first_nonfinite(qpos, qvel)
         if bad >= 0:
             iv[I_BAD] = bad
             return BODY_NONFINITE, done
+        _mark(iv, 6)
         fv[F_TIME] = t + dt
         if record:
             iv[I_STEP] += 1
