@@ -274,16 +274,21 @@ def active_set(efc_type, efc_id, row_state, row_efc, sig, save):
 def force_response(H, Y, gear, G):
     """G^T = H^-1 J_ten^T diag(gear), stored as G (n, nv; m/s^2 per N, row c: the accelerations per unit force of
     actuator c at fixed constraint states), from :func:`hessian_mobility`'s factor L (in H) and Y = L^-1 J_ten^T
-    (back substitution). gear: (n,) the actuators' gear (their moment is gear x the tendon's Jacobian)."""
+    (back substitution; Y is left holding H^-1 J_ten^T). gear: (n,) the actuators' gear (their moment is gear x
+    the tendon's Jacobian)."""
     nv, n = Y.shape
+    # in place in Y, all n columns at once: the innermost loop runs along Y's rows (n independent sums, each in the
+    # same order as one column alone)
+    for i in range(nv - 1, -1, -1):
+        for p in range(i + 1, nv):
+            hpi = H[p, i]
+            for c in range(n):
+                Y[i, c] -= hpi * Y[p, c]
+        for c in range(n):
+            Y[i, c] /= H[i, i]
     for c in range(n):
-        for i in range(nv - 1, -1, -1):
-            s = Y[i, c]
-            for p in range(i + 1, nv):
-                s -= H[p, i] * G[c, p]
-            G[c, i] = s / H[i, i]
         for i in range(nv):
-            G[c, i] *= gear[c]
+            G[c, i] = Y[i, c] * gear[c]
 
 
 @njit(cache=True)
