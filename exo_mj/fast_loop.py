@@ -32,7 +32,7 @@ from exo_mj import mjc
 from exo_mj.hydraulics.pressure_control import LoadSensing, control_step, required_body
 from exo_mj.hydraulics.model import borrowed
 from exo_mj.hydraulics.rk import advance_rk4
-from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired, block_jacobian, invert_ws, makeup_switched
+from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired, block_jacobian, makeup_switched, update_inverses
 from exo_mj.recorder import record_body_sample
 
 mjc.load()  # the symbols must be visible before the loop compiles or loads from the cache
@@ -176,7 +176,7 @@ def _hydraulics(ha, iv, fv):
     """All hydraulic sub-steps of one body step (as HydraulicSystem.step_rosw / step_rk4). Returns the code."""
     (y, U, hA, S, G, D, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply,
      tmp, f0, yp, fp, fd_scale, jac_pump, jac_drive, mk_idx, mk_open, winv_pump2, winv_drive2, O0, OG0, inv_scale,
-     step_stats) = ha
+     step_stats, winv_stale) = ha
     # views without reference counts for the kernels below (model.borrowed: ~70 atomic count updates per body step
     # fewer); ha holds the arrays
     y, U, hA, S, G, D, work, O, OG, avg, avg_g = (borrowed(y), borrowed(U), borrowed(hA), borrowed(S), borrowed(G),
@@ -192,15 +192,17 @@ def _hydraulics(ha, iv, fv):
             fv[F_JACT] = -np.inf  # refresh now (an open valve is a stiff path W must contain)
         if fv[F_ROSWH] != h or abs(fv[F_HT] - fv[F_JACT]) >= fv[F_JREFRESH] * (1.0 - 1e-9):
             block_jacobian(fv[F_HT], y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
-            invert_ws(h, jac_pump, jac_drive, winv_pump, winv_drive, winv_pump2, winv_drive2)
+            winv_stale[:] = 1
             fv[F_ROSWH] = h
             fv[F_JACT] = fv[F_HT]
             iv[I_JREF] += 1
-        if fv[F_STEPTOL] > 0.0 and nsub >= 2:
+        paired = fv[F_STEPTOL] > 0.0 and nsub >= 2
+        update_inverses(h, paired, jac_pump, jac_drive, winv_pump, winv_drive, winv_pump2, winv_drive2, winv_stale)
+        if paired:
             t_new, code = advance_rosw_paired(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g,
                                               ledger_d, ledger_g, clamps, winv_pump, winv_drive, jac_supply, tmp,
                                               winv_pump2, winv_drive2, O0, OG0, inv_scale, fv[F_STEPTOL],
-                                              step_stats)
+                                              step_stats, jac_pump, jac_drive, winv_stale)
         else:
             t_new, code = advance_rosw(fv[F_HT], y, h, nsub, G, S, D, U, hA, work, O, OG, avg, avg_g, ledger_d,
                                        ledger_g, clamps, winv_pump, winv_drive, jac_supply, tmp)
@@ -488,7 +490,7 @@ class FastStepper:
         self.ha = (hs.y, hs.U, hs.A, hs.S, hs.G, hs.D, hs.work, hs.O, hs.OG, hs.avg, hs.avg_g, hs.ledger_d,
                    hs.ledger_g, hs.clamps, hs._winv_pump, hs._winv_drive, hs.jac_supply, hs._tmp, f0, yp, fp,
                    hs._fd_scale, hs.jac_pump, hs.jac_drive, hs._mk_idx, self._mk_open, hs._winv_pump2,
-                   hs._winv_drive2, hs._O0, hs._OG0, hs._inv_scale, hs.step_stats)
+                   hs._winv_drive2, hs._O0, hs._OG0, hs._inv_scale, hs.step_stats, hs._winv_stale)
         law = sim.pressure_law
         if law is not None:
             self.law = (law.par, law.state, law.geometry, law._body[0])

@@ -18,7 +18,7 @@ to :data:`INTEGRATORS`; the scenario's ``sim.integrator`` then accepts its name.
 from __future__ import annotations
 
 from exo_mj.hydraulics.rk import advance_merson, advance_rk4
-from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired
+from exo_mj.hydraulics.rosw import advance_rosw, advance_rosw_paired, update_inverses
 
 
 class _FixedStep:
@@ -86,15 +86,19 @@ class RosenbrockW(_FixedStep):
         self._arrays = (s.G, s.S, s.D, s.U, s.A, s.work, s.O, s.OG, s.avg, s.avg_g, s.ledger_d, s.ledger_g,
                         s.clamps, s._winv_pump, s._winv_drive, s.jac_supply, s._tmp)
         self._paired = (s._winv_pump2, s._winv_drive2, s._O0, s._OG0, s._inv_scale)
+        self._inverses = (s.jac_pump, s.jac_drive, s._winv_pump, s._winv_drive, s._winv_pump2, s._winv_drive2,
+                          s._winv_stale)
 
     def advance(self, dt):
         s = self.system
         nsub, h = self._split(dt)
         if s._rosw_h != h or abs(s.t - s._jac_time) >= self.jacobian_refresh * (1.0 - 1e-9):
-            s.refresh_jacobian(h)
-        if s.step_tolerance > 0.0 and nsub >= 2:
+            s.refresh_jacobian(h, invert=False)
+        paired = s.step_tolerance > 0.0 and nsub >= 2
+        update_inverses(h, paired, *self._inverses)
+        if paired:
             t_new, code = advance_rosw_paired(s.t, s.y, h, nsub, *self._arrays, *self._paired, s.step_tolerance,
-                                              s.step_stats)
+                                              s.step_stats, s.jac_pump, s.jac_drive, s._winv_stale)
         else:
             t_new, code = advance_rosw(s.t, s.y, h, nsub, *self._arrays)
         if code != 0:

@@ -220,6 +220,7 @@ class HydraulicSystem:
         self._O0 = np.zeros((n, M.NO))
         self._OG0 = np.zeros(M.NOG)
         self.step_stats = np.zeros(3, dtype=np.int64)
+        self._winv_stale = np.zeros(2, dtype=np.int64)  # W^-1 for h, for 2h out of date (rosw.update_inverses)
         self.step_tolerance = 0.0
         self._tmp = np.zeros(M.NDRV)
         self._jac_scratch = np.zeros((3, self.nstate))
@@ -408,14 +409,19 @@ class HydraulicSystem:
         pressure), and a W far from the present Jacobian costs the W-method its accuracy: W is rebuilt."""
         return rosw.makeup_switched(self.y, self._mk_idx, self._mk_open, self._mk_open_below, self._pr_open_above)
 
-    def refresh_jacobian(self, h):
+    def refresh_jacobian(self, h, invert=True):
         """Block Jacobian at the present state and the inverse blocks of W = I - gamma h J_b for sub-step h (s) and
-        for 2h (the step-size choice's double steps)."""
+        for 2h (the step-size choice's double steps); ``invert`` False leaves the inverses to the integrator, which
+        computes only those it uses (rosw.update_inverses)."""
         f0, yp, fp = self._jac_scratch
         rosw.block_jacobian(self.t, self.y, self.G, self.S, self.D, self.U, self.A, self._fd_scale, f0, yp, fp,
                          self.O, self.OG, self.jac_pump, self.jac_drive, self.jac_supply)
-        rosw.invert_ws(h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive, self._winv_pump2,
-                       self._winv_drive2)
+        if invert:
+            rosw.invert_ws(h, self.jac_pump, self.jac_drive, self._winv_pump, self._winv_drive, self._winv_pump2,
+                           self._winv_drive2)
+            self._winv_stale[:] = 0
+        else:
+            self._winv_stale[:] = 1
         self._rosw_h = h
         self._jac_time = self.t
         self.jacobian_refreshes += 1

@@ -190,6 +190,21 @@ def invert_ws(h, Jp, Jd, Wp, Wd, Wp2, Wd2):
     invert_w(ROSW_GAMMA * h, Jp, Jd, Wp, Wd)
     invert_w(ROSW_GAMMA * 2.0 * h, Jp, Jd, Wp2, Wd2)
 
+
+@njit(cache=True)
+def update_inverses(h, paired, Jp, Jd, Wp, Wd, Wp2, Wd2, stale):
+    """After a refresh of the block Jacobian (which sets stale[:] = 1), invert W for the next step only: for 2h
+    (Wp2, Wd2) where ``paired`` (the step-size choice: advance_rosw_paired), else for h (Wp, Wd). With the choice,
+    the blocks for h follow on the first single sub-step that needs them (advance_rosw_paired), so that a run whose
+    double steps all pass never inverts them. stale: (2,) int64, the blocks for h and for 2h out of date."""
+    if paired:
+        if stale[1] != 0:
+            invert_w(ROSW_GAMMA * 2.0 * h, Jp, Jd, Wp2, Wd2)
+            stale[1] = 0
+    elif stale[0] != 0:
+        invert_w(ROSW_GAMMA * h, Jp, Jd, Wp, Wd)
+        stale[0] = 0
+
 @njit(cache=True, inline="always")
 def _lane_dot(L, j, r):
     """Row r of the lane's inverse block times its right-hand side (L: the lane block from the lane's group on)."""
@@ -409,12 +424,14 @@ def advance_rosw(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d
 
 @njit(cache=True, fastmath=FASTMATH)
 def advance_rosw_paired(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, ledger_d, ledger_g, clamps, Wp, Wd,
-                        Jc, tmp, Wp2, Wd2, O0, OG0, inv_scale, tol, stats):
+                        Jc, tmp, Wp2, Wd2, O0, OG0, inv_scale, tol, stats, Jp, Jd, stale):
     """As :func:`advance_rosw`, with the step-size choice of ``sim.step_tolerance``: each pair of sub-steps is one
     step of 2h (W^-1 for 2h in Wp2, Wd2) where its embedded error estimate (:func:`error_estimate`) is at most tol,
     else two steps of h (a rejected trial costs its three inner right-hand sides and four W-solves). Outputs with the
     trapezoidal rule on the end points of the steps taken. O0 (n, NO), OG0 (NOG,): the outputs at a step's start;
-    stats (3,) int64, counts added (ST_*). work: (8, nstate) scratch (the start's rate in row 6)."""
+    stats (3,) int64, counts added (ST_*). work: (8, nstate) scratch (the start's rate in row 6). Jp, Jd, stale: the
+    block Jacobian and the staleness of W^-1 (:func:`update_inverses`): the blocks for h are inverted here on the
+    first single sub-step after a refresh."""
     n = D.shape[0]
     ns = y.shape[0]
     y, G, S, D, U, A, work, O, OG = (borrowed(y), borrowed(G), borrowed(S), borrowed(D), borrowed(U), borrowed(A),
@@ -450,6 +467,9 @@ def advance_rosw_paired(t, y, h, nsub, G, S, D, U, A, work, O, OG, avg, avg_g, l
                 OG[:] = OG0
         hs = taken * h
         if taken == 1:
+            if stale[0] != 0:
+                invert_w(ROSW_GAMMA * h, Jp, Jd, Wp, Wd)
+                stale[0] = 0
             stats[ST_SINGLE] += 1
             accumulate(0.5 * hs, O, OG, avg, avg_g)
             _stages(t, y, h, G, S, D, U, A, work, O, OG, Wp, Wd, Jc, tmp, X)
