@@ -9,7 +9,10 @@
   ``sim.step_tolerance=0.0``), for the same reason;
 * MuJoCo only: the same model with the 10 tendon motors turned into MuJoCo's built-in position actuators
   (kp, kv on the cylinder lengths), tracking the same reference at the same body timestep (Python loop over
-  ``mj_step``, as a user of the bindings writes it) and the same loop compiled (``mj_step`` called from numba).
+  ``mj_step``, as a user of the bindings writes it) and the same loop compiled (``mj_step`` called from numba);
+  and the same with servos stiff enough to track the reference about as closely as the coupled run
+  (TRACKING_GAINS, ``*_tracking``): the issue's servos (SERVO_GAINS) let the stand-up's cylinders lag up to
+  34 mm, and its feet then carry a third of the coupled run's constraint rows (``mujoco_only_fidelity``).
 Prints the median real-time factors of --repeats alternating runs and their ratios (and every run), for the
 stand-up and (under "walk") two strides of the walk, by the wall clock (the real-time factors) and, as the steadier
 figure on a shared VM, by the CPU clock of the same runs' time loops (``*_cpu``: the hypervisor's steal left out);
@@ -47,6 +50,7 @@ from exo_mj import fast_loop as fl  # noqa: E402
 from exo_mj import mjc  # noqa: E402
 
 from exo_mj import body, motion  # noqa: E402
+from exo_mj.constants import CYLINDERS  # noqa: E402
 from exo_mj.modes import body_runs  # noqa: E402
 from exo_mj.modes.body_runs import build_body_simulation, simulate_body  # noqa: E402
 from exo_mj import scenario as scn  # noqa: E402
@@ -85,6 +89,10 @@ def coupled(sc, stepping="auto"):
     assert err is None, err
     assert stepping != "auto" or info["stepping"] == "fast", info.get("stepping_reason")
     info["loop_cpu_time_s"] = _LOOP_CPU[0]
+    ch = rec.channels()
+    late = ch["time"] >= 0.2
+    info["max_tracking_error_m"] = max(float(np.abs(ch[f"{c}.length"] - ch[f"{c}.reference_length"])[late].max())
+                                       for c in CYLINDERS)
     return sc.duration / info["loop_wall_time_s"], info
 
 
@@ -95,13 +103,20 @@ def _mj_steps(m, d, n, ctrl, lengths):
         _mj_step(m, d)
 
 
-def mujoco_only(sc, compiled=False, cpu=None):
+#: the position servos of MuJoCo alone on the cylinder lengths (kp N/m, kv N s/m): the issue's baseline, and
+#: servos that track the reference as closely as the coupled run does (its contact rows too; mujoco_only_fidelity)
+SERVO_GAINS = (2.0e5, 2.0e3)
+TRACKING_GAINS = (1.0e7, 1.0e5)
+
+
+def mujoco_only(sc, compiled=False, cpu=None, gains=SERVO_GAINS, check=None):
     """Real-time factor of MuJoCo alone by the wall clock; with a list ``cpu``, the one by the CPU clock is
-    appended to it."""
+    appended to it; with a dict ``check``, the largest tracking error of the cylinder lengths after 0.2 s (m) and
+    the median count of constraint rows (every 50th step) go into it (Python loop only)."""
     spec = body.load_spec(scn.resolve_path(sc.body.model), payload_kg=sc.body.payload,
                           heel_support_m=sc.body.heel_support)
     for act in spec.actuators:
-        act.set_to_position(kp=2.0e5, kv=2.0e3)  # stiff position servo on the cylinder length (N/m, N s/m)
+        act.set_to_position(kp=gains[0], kv=gains[1])  # a position servo on the cylinder length
     model = body.compile_fused(spec)  # the same fused model as the coupled run
     dt = sc.sim.body_timestep
     model.opt.timestep = dt
@@ -116,6 +131,18 @@ def mujoco_only(sc, compiled=False, cpu=None):
         _mj_steps(model._address, data._address, 0, data.ctrl, lengths)  # compile
         c0, t0 = time.thread_time(), time.perf_counter()
         _mj_steps(model._address, data._address, n, data.ctrl, lengths)
+    elif check is not None:
+        ten = body.cylinder_ids(model)
+        err, rows = 0.0, []
+        c0, t0 = time.thread_time(), time.perf_counter()
+        for k in range(n):
+            data.ctrl[:] = ref.lengths[k + 1]
+            mujoco.mj_step(model, data)
+            if k % 50 == 0:
+                rows.append(data.nefc)
+                if k * dt >= 0.2:
+                    err = max(err, float(np.abs(data.ten_length[ten] - ref.lengths[k + 1]).max()))
+        check.update(max_tracking_error_m=err, median_constraint_rows=float(np.median(rows)))
     else:
         c0, t0 = time.thread_time(), time.perf_counter()
         for k in range(n):
@@ -278,11 +305,14 @@ def measure(sc, before, repeats):
     median."""
     fixed = before
     coupled(sc), coupled(sc, "python"), mujoco_only(sc, compiled=True), coupled(fixed)
-    rounds, cpu, subs = [], [], []
+    rounds, cpu, subs, tight = [], [], [], []
+    fidelity = {"servo": {}, "tracking": {}}
+    mujoco_only(sc, check=fidelity["servo"]), mujoco_only(sc, gains=TRACKING_GAINS, check=fidelity["tracking"])
     for _ in range(repeats):  # alternate, so the VM's load drifts hit all alike
         rtf, info = coupled(sc)
         cpu_mj = []
         rtf_mj = mujoco_only(sc, cpu=cpu_mj)
+        tight.append(mujoco_only(sc, gains=TRACKING_GAINS))
         cpu.append((sc.duration / info["loop_cpu_time_s"], cpu_mj[0]))
         rtf_py, _ = coupled(sc, "python")
         rounds.append((rtf, rtf_mj, rtf_py, mujoco_only(sc, compiled=True)))
@@ -306,6 +336,12 @@ def measure(sc, before, repeats):
             "realtime_factor_all_runs": [r[0] for r in rounds], "mujoco_only_all_runs": [r[1] for r in rounds],
             "python_path_all_runs": [r[2] for r in rounds], "mujoco_only_compiled_all_runs": [r[3] for r in rounds],
             "ratio_per_pair": [r[0] / r[1] for r in rounds], "duration_s": sc.duration,
+            # MuJoCo alone with servos that track like the coupled run (and so carry its contact rows)
+            "mujoco_only_tracking_realtime_factor": statistics.median(tight),
+            "ratio_to_mujoco_only_tracking": statistics.median(r[0] / m for r, m in zip(rounds, tight)),
+            "ratio_per_pair_tracking": [r[0] / m for r, m in zip(rounds, tight)],
+            "mujoco_only_fidelity": {"servo_gains": SERVO_GAINS, "tracking_gains": TRACKING_GAINS,
+                                     "coupled_max_tracking_error_m": info["max_tracking_error_m"], **fidelity},
             "body_timestep_s": sc.sim.body_timestep, "hydraulic_substep_s": sc.sim.hydraulic_substep,
             "hydraulic_integrator": sc.sim.integrator, "setup_wall_time_s": info["setup_wall_time_s"],
             "compile_wall_time_s": info["compile_wall_time_s"]}
