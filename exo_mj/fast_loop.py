@@ -68,61 +68,6 @@ def _no_feedback(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, *arg
 _feedback = _no_feedback  # a variant with a reference feedback replaces this global (see _variant)
 
 
-@njit(cache=True, inline="always")
-def _inside(off, width, count, size):
-    """An array of count entries of width bytes at byte offset off lies aligned inside an arena of size entries."""
-    return off >= 0 and off % width == 0 and off // width + count <= size
-
-
-_O = mjc.OFFS  # indices into DataLayout.offs (compile-time constants below)
-_O_NEFC, _O_NISLAND, _O_NE, _O_NF, _O_ARENA = _O["nefc"], _O["nisland"], _O["ne"], _O["nf"], _O["arena"]
-_O_EFC_J, _O_EFC_D, _O_EFC_STATE, _O_IEFC_D, _O_IEFC_STATE, _O_MAP = (_O["efc_J"], _O["efc_D"], _O["efc_state"],
-                                                                     _O["iefc_D"], _O["iefc_state"],
-                                                                     _O["map_iefc2efc"])
-_O_EFC_TYPE, _O_EFC_ID, _O_EFC_AREF = _O["efc_type"], _O["efc_id"], _O["efc_aref"]
-
-
-@njit(cache=True)
-def _constraint_rows(efc, nv):
-    """(ok, nefc, efc_J (nefc * nv,), row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf) of the last
-    constraint solve from the MjData arena (see mjc.DataLayout); ok False where an address is outside the arena
-    or misaligned."""
-    ints, words, arena_f, arena_i, offs = efc
-    nefc = ints[offs[_O_NEFC]]
-    nisland = ints[offs[_O_NISLAND]]
-    ne = ints[offs[_O_NE]]
-    nf = ints[offs[_O_NF]]
-    base = np.int64(words[offs[_O_ARENA]])
-    ok = nefc >= 0
-    # offsets (bytes) in the arena of efc_J and of the rows' D, state and efc index (islands: the iefc arrays)
-    jj = np.int64(words[offs[_O_EFC_J]]) - base
-    tt = np.int64(words[offs[_O_EFC_TYPE]]) - base
-    ii = np.int64(words[offs[_O_EFC_ID]]) - base
-    rr = np.int64(words[offs[_O_EFC_AREF]]) - base
-    if nisland:
-        dd = np.int64(words[offs[_O_IEFC_D]]) - base
-        ss = np.int64(words[offs[_O_IEFC_STATE]]) - base
-        mm = np.int64(words[offs[_O_MAP]]) - base
-    else:
-        dd = np.int64(words[offs[_O_EFC_D]]) - base
-        ss = np.int64(words[offs[_O_EFC_STATE]]) - base
-        mm = np.int64(0)
-    if nefc:
-        ok = ok and _inside(jj, 8, nefc * nv, arena_f.size) and _inside(dd, 8, nefc, arena_f.size)
-        ok = ok and _inside(ss, 4, nefc, arena_i.size) and (nisland == 0 or _inside(mm, 4, nefc, arena_i.size))
-        ok = ok and _inside(tt, 4, nefc, arena_i.size) and _inside(ii, 4, nefc, arena_i.size)
-        ok = ok and _inside(rr, 8, nefc, arena_f.size)
-    if not ok or nefc == 0:
-        return (ok, 0, arena_f[:0], arena_f[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_f[:0],
-                ne, nf)
-    efc_J = arena_f[jj // 8: jj // 8 + nefc * nv]
-    row_D = arena_f[dd // 8: dd // 8 + nefc]
-    row_state = arena_i[ss // 4: ss // 4 + nefc]
-    row_efc = arena_i[mm // 4: mm // 4 + nefc] if nisland else arena_i[:0]
-    return (True, nefc, efc_J, row_D, row_state, row_efc, arena_i[tt // 4: tt // 4 + nefc],
-            arena_i[ii // 4: ii // 4 + nefc], arena_f[rr // 8: rr // 8 + nefc], ne, nf)
-
-
 @njit(cache=True)
 def _mobility(adr, mjv, efc, sa, iv, fv):
     """Refresh A (sa[8]) at the present forward pass: from the constraint Hessian, or by finite differences where
@@ -133,7 +78,7 @@ def _mobility(adr, mjv, efc, sa, iv, fv):
         mjv[:12]
     lay, jac, A, mob_scale, H, Y, qacc_copy, dq, no_map = sa[2], sa[6], sa[8], sa[11], sa[12], sa[13], sa[14], \
         sa[15], sa[16]
-    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, _, _, _ = _constraint_rows(efc, iv[I_NV])
+    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, _, _, _ = mjc.constraint_rows(efc, iv[I_NV])
     if not ok:
         return LAYOUT_ERROR, qacc
     if nefc == 0:
@@ -228,7 +173,7 @@ def _mark(iv, part):
 def _factor_stale(efc, sa, iv):
     """(code, stale): whether the constraint rows or their states differ from those of the last refresh, whose
     Hessian factor the linear second pass would use (then the caller refreshes the mobility now)."""
-    ok, nefc, _, _, row_state, row_efc, efc_type, efc_id, _, _, _ = _constraint_rows(efc, iv[I_NV])
+    ok, nefc, _, _, row_state, row_efc, efc_type, efc_id, _, _, _ = mjc.constraint_rows(efc, iv[I_NV])
     if not ok:
         return LAYOUT_ERROR, False
     if K.active_set(efc_type, efc_id, row_state, row_efc if nefc else sa[16], sa[20], False):
@@ -251,7 +196,7 @@ def _linear_second_pass(adr, mjv, efc, sa, iv):
     for i in range(force_prev.size):
         force_prev[i] = actuator_force[i]
     _mj_fwdActuation(m, d)
-    ok, nefc, efc_J, _, row_state, row_efc, _, _, efc_aref, ne, nf = _constraint_rows(efc, iv[I_NV])
+    ok, nefc, efc_J, _, row_state, row_efc, _, _, efc_aref, ne, nf = mjc.constraint_rows(efc, iv[I_NV])
     if not ok:
         return LAYOUT_ERROR
     if not K.linear_response(G, force_prev, actuator_force, qacc, efc_J, efc_aref, row_state,

@@ -1,7 +1,7 @@
 """MuJoCo's C functions for compiled code: the library of the installed wheel, the functions the fast stepping loop
 calls (as numba external functions, resolved by symbol name, so the loop stays in numba's on-disk cache), and the
 byte layout of the few ``mjData`` fields the loop reads directly (the sizes and addresses of the variable-size
-constraint arrays of the mobility refresh).
+constraint arrays of the mobility refresh), and :func:`constraint_rows`, which reads them from compiled code.
 
 Everything here assumes MuJoCo internals that the Python bindings do not promise: the library file next to the
 bindings, the exported symbols of :data:`FUNCTIONS`, and an ``mjData`` layout as described by
@@ -18,7 +18,7 @@ import os
 
 import mujoco
 import numpy as np
-from numba import types
+from numba import njit, types
 
 #: MuJoCo versions the C-call path is written and tested for, [low, high) (pyproject.toml pins the same range)
 SUPPORTED = ((3, 2, 0), (5, 0, 0))
@@ -43,6 +43,60 @@ POINTER_FIELDS = ("efc_J", "efc_D", "efc_state", "iefc_D", "iefc_state", "map_ie
 #: the index in DataLayout.offs of each field
 OFFS = {f: i for i, f in enumerate((*INT_FIELDS, "arena", *POINTER_FIELDS))}
 
+
+@njit(cache=True, inline="always")
+def _inside(off, width, count, size):
+    """An array of count entries of width bytes at byte offset off lies aligned inside an arena of size entries."""
+    return off >= 0 and off % width == 0 and off // width + count <= size
+
+
+_O = OFFS  # indices into DataLayout.offs (compile-time constants below)
+_O_NEFC, _O_NISLAND, _O_NE, _O_NF, _O_ARENA = _O["nefc"], _O["nisland"], _O["ne"], _O["nf"], _O["arena"]
+_O_EFC_J, _O_EFC_D, _O_EFC_STATE, _O_IEFC_D, _O_IEFC_STATE, _O_MAP = (_O["efc_J"], _O["efc_D"], _O["efc_state"],
+                                                                     _O["iefc_D"], _O["iefc_state"],
+                                                                     _O["map_iefc2efc"])
+_O_EFC_TYPE, _O_EFC_ID, _O_EFC_AREF = _O["efc_type"], _O["efc_id"], _O["efc_aref"]
+
+
+@njit(cache=True)
+def constraint_rows(efc, nv):
+    """(ok, nefc, efc_J (nefc * nv,), row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf) of the last
+    constraint solve from the MjData arena (see mjc.DataLayout); ok False where an address is outside the arena
+    or misaligned."""
+    ints, words, arena_f, arena_i, offs = efc
+    nefc = ints[offs[_O_NEFC]]
+    nisland = ints[offs[_O_NISLAND]]
+    ne = ints[offs[_O_NE]]
+    nf = ints[offs[_O_NF]]
+    base = np.int64(words[offs[_O_ARENA]])
+    ok = nefc >= 0
+    # offsets (bytes) in the arena of efc_J and of the rows' D, state and efc index (islands: the iefc arrays)
+    jj = np.int64(words[offs[_O_EFC_J]]) - base
+    tt = np.int64(words[offs[_O_EFC_TYPE]]) - base
+    ii = np.int64(words[offs[_O_EFC_ID]]) - base
+    rr = np.int64(words[offs[_O_EFC_AREF]]) - base
+    if nisland:
+        dd = np.int64(words[offs[_O_IEFC_D]]) - base
+        ss = np.int64(words[offs[_O_IEFC_STATE]]) - base
+        mm = np.int64(words[offs[_O_MAP]]) - base
+    else:
+        dd = np.int64(words[offs[_O_EFC_D]]) - base
+        ss = np.int64(words[offs[_O_EFC_STATE]]) - base
+        mm = np.int64(0)
+    if nefc:
+        ok = ok and _inside(jj, 8, nefc * nv, arena_f.size) and _inside(dd, 8, nefc, arena_f.size)
+        ok = ok and _inside(ss, 4, nefc, arena_i.size) and (nisland == 0 or _inside(mm, 4, nefc, arena_i.size))
+        ok = ok and _inside(tt, 4, nefc, arena_i.size) and _inside(ii, 4, nefc, arena_i.size)
+        ok = ok and _inside(rr, 8, nefc, arena_f.size)
+    if not ok or nefc == 0:
+        return (ok, 0, arena_f[:0], arena_f[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_i[:0], arena_f[:0],
+                ne, nf)
+    efc_J = arena_f[jj // 8: jj // 8 + nefc * nv]
+    row_D = arena_f[dd // 8: dd // 8 + nefc]
+    row_state = arena_i[ss // 4: ss // 4 + nefc]
+    row_efc = arena_i[mm // 4: mm // 4 + nefc] if nisland else arena_i[:0]
+    return (True, nefc, efc_J, row_D, row_state, row_efc, arena_i[tt // 4: tt // 4 + nefc],
+            arena_i[ii // 4: ii // 4 + nefc], arena_f[rr // 8: rr // 8 + nefc], ne, nf)
 
 def version():
     return tuple(int(x) for x in mujoco.__version__.split(".")[:3])

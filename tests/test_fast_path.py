@@ -35,7 +35,7 @@ def test_mujoco_internals_the_c_call_path_assumes():
     with 48+ contact rows, the constraint arrays the compiled loop reads from the arena are the bindings' arrays."""
     import mujoco
 
-    from exo_mj.fast_loop import _constraint_rows
+    from exo_mj.mjc import constraint_rows
 
     why = mjc.load()
     assert why == "", f"the C-call path of exo_mj.fast_loop cannot run with this MuJoCo: {why}"
@@ -47,7 +47,7 @@ def test_mujoco_internals_the_c_call_path_assumes():
     assert why == "", f"the C-call path of exo_mj.fast_loop cannot run with this MuJoCo: {why}"
     lay = mjc.DataLayout(d)
     assert lay.check_arrays(d), "mjData's constraint-array pointers are not where mujoco.introspect puts them"
-    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf = _constraint_rows(
+    ok, nefc, efc_J, row_D, row_state, row_efc, efc_type, efc_id, efc_aref, ne, nf = constraint_rows(
         (lay.ints, lay.words, lay.arena_f, lay.arena_i, lay.offs), model.nv)
     assert ok and nefc == d.nefc and (ne, nf) == (d.ne, d.nf)
     np.testing.assert_array_equal(efc_J, d.efc_J.ravel())
