@@ -149,7 +149,8 @@ def external(name):
 # ---------------------------------------------------------------------------------------------- mjData layout
 _SCALARS = {"mjtNum": ctypes.c_double, "double": ctypes.c_double, "float": ctypes.c_float, "int": ctypes.c_int,
             "mjtSize": ctypes.c_uint64, "size_t": ctypes.c_size_t, "uintptr_t": ctypes.c_size_t,
-            "mjtBool": ctypes.c_ubyte, "mjtByte": ctypes.c_ubyte, "char": ctypes.c_char, "unsigned char": ctypes.c_ubyte,
+            "mjtBool": ctypes.c_ubyte, "mjtByte": ctypes.c_ubyte, "char": ctypes.c_char,
+            "unsigned char": ctypes.c_ubyte,
             "uint64_t": ctypes.c_uint64, "int64_t": ctypes.c_int64, "uint32_t": ctypes.c_uint32,
             "int32_t": ctypes.c_int32, "uint8_t": ctypes.c_uint8, "unsigned int": ctypes.c_uint}
 

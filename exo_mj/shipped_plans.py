@@ -10,9 +10,15 @@ under stale names (tests/test_shipped_plans.py fails then, naming this module). 
     .venv/bin/python -m exo_mj.shipped_plans --solve  # where the edit changed a plan: solve it (minutes each)
 
 Re-keying exports each stale plan again at its solved unknowns (``info["u"]``, :func:`exo_mj.balance.plan_walk`
-with ``max_nfev = 0``) with the edited code and keeps it under the new name only when the export is the shipped
-plan bit for bit (both splines' knots and coefficients, and ``u``); the solve's record (``cost``, ``nfev``,
-``message``) is kept. Where the edit changed the plan it says which variant and solves only with ``--solve``.
+with ``max_nfev = 0``) with the edited code and moves the shipped file to the new name, its bits unchanged, only
+when the export is the shipped plan to round-off (:data:`ROUND_OFF`: both splines' knots and coefficients, ``u``,
+the plan's record and its cost). Keys the edited code adds to the record come from the export. Where the edit
+changed the plan it says which variant and solves only with ``--solve``.
+
+Why round-off and not bit for bit: the export runs numpy, scipy and MuJoCo, whose results differ in the last bits
+between CPUs (vector units, library kernels chosen at run time). Measured between the machine that solved the
+shipped default plan and an AMD Zen 3 (AVX2) one: 1.1e-12 of the largest ankle coefficient, 4.6e-13 of the cost;
+moving one unknown by 1e-9 rad changes the coefficients by 9e-8 to 1.6e-6 of their largest value.
 """
 
 from __future__ import annotations
@@ -33,6 +39,9 @@ STRIDE_TIME = 1.8
 VARIANTS = (dict(), dict(export="piecewise"), dict(heel_off=0.15), dict(heel_off=0.2))
 #: the solve's record, kept from the shipped file when a plan is exported again at its unknowns
 SOLVE_RECORD = ("cost", "nfev", "message")
+#: the relative difference (of an array's largest magnitude, or of a number's, at least 1) up to which an export is
+#: the shipped plan (module docstring: the CPU's round-off is ~1e-12, a change of the plan 1e-7 and more)
+ROUND_OFF = 1e-10
 
 
 def model():
@@ -77,22 +86,37 @@ def _stale_file_of(variant, current):
     return None
 
 
+def _same_to_round_off(a, b):
+    """a and b (arrays, numbers, strings, lists or dicts as a plan's arrays and JSON record hold them) agree to
+    :data:`ROUND_OFF`; the same types and shapes, the same text."""
+    if isinstance(a, dict) or isinstance(b, dict):
+        return (isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys()
+                and all(_same_to_round_off(a[k], b[k]) for k in a))
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype.kind != b.dtype.kind:
+        return False
+    if a.dtype.kind not in "fiu" or a.size == 0:
+        return bool(np.array_equal(a, b))
+    scale = max(float(np.abs(a).max()), float(np.abs(b).max()), 1e-300 if a.ndim else 1.0)
+    return bool(np.abs(a.astype(float) - b.astype(float)).max() <= ROUND_OFF * scale)
+
+
 def _export_again(m, variant, arrays):
-    """The plan exported by today's code at the shipped plan's unknowns (arrays as stored), or None where it is not
-    the shipped plan bit for bit."""
+    """The shipped plan (arrays as stored; its record completed by the export's new keys) where today's code
+    exports it again at its unknowns to round-off (:data:`ROUND_OFF`), else None."""
     info = json.loads(str(arrays["info"]))
     sol = balance.plan_walk(m, STRIDE_TIME, u0=np.array(info["u"]), max_nfev=0, **variant)
     fresh = solve_cache._encode_walk(sol)
-    same = all(np.array_equal(fresh[k], arrays[k]) for k in arrays if k != "info")
+    same = fresh.keys() == arrays.keys()
+    same = same and all(_same_to_round_off(fresh[k], arrays[k]) for k in arrays if k != "info")
     # the plan's own record (step, closure, planned ZMP margins, ...) too: an edit of the residual (the ZMP) leaves
     # the export at u unchanged but moves these, and the solve's optimum with them
-    same &= all(sol.info[k] == v for k, v in info.items() if k not in SOLVE_RECORD)
-    # the cost at u, to round-off of the sum of squares: another residual with the same record still shows here
-    same &= bool(np.isclose(sol.info["cost"], info["cost"], rtol=1e-12, atol=0.0))
+    same = same and all(_same_to_round_off(sol.info.get(k), v) for k, v in info.items() if k not in SOLVE_RECORD)
+    # the cost at u: another residual with the same record still shows here
+    same = same and _same_to_round_off(sol.info["cost"], info["cost"])
     if not same:
         return None
-    sol.info.update({k: info[k] for k in SOLVE_RECORD if k in info})
-    return solve_cache._encode_walk(sol)
+    return {**arrays, "info": np.array(json.dumps({**sol.info, **info}))}
 
 
 def upkeep(solve=False, say=print):
@@ -108,7 +132,7 @@ def upkeep(solve=False, say=print):
         if arrays is not None:
             _write(new, arrays)
             old.unlink()
-            say(f"{_label(variant)}: re-keyed {old.name} -> {new.name} (the same plan bit for bit)")
+            say(f"{_label(variant)}: re-keyed {old.name} -> {new.name} (the same plan to round-off)")
         elif solve:
             say(f"{_label(variant)}: solving (minutes) ...")
             _write(new, solve_cache._encode_walk(balance.planned_walk(m, STRIDE_TIME, **variant)))

@@ -1,6 +1,7 @@
 """Golden traces (as Hopsan's validation files): short runs of paper_standup, paper_walk and the stand-up against
 stored traces (tests/golden/*.npz, written by ``make golden``), each channel within RELATIVE_TOLERANCE of its
-range. A change of the model's results fails here; regenerate the traces only when the change is intended."""
+range (a case's own "tolerance" where it names one: traces.py says why). A change of the model's results fails
+here; regenerate the traces only when the change is intended."""
 
 import sys
 from pathlib import Path
@@ -27,11 +28,12 @@ def test_run_matches_its_golden_trace(case):
     assert result.error is None, result.error
     now = select(result.recorder.channels(), spec["channels"])
     np.testing.assert_array_equal(now["time"], golden["time"])
+    tolerance = spec.get("tolerance", RELATIVE_TOLERANCE)
     compared = 0
     for name in spec["channels"]:
         ref = golden[name]
         scale = max(float(np.ptp(ref)), 1e-12 * max(float(np.abs(ref).max()), 1.0))
         err = float(np.abs(now[name] - ref).max()) / scale
-        assert err <= RELATIVE_TOLERANCE, f"{case}: {name} differs by {err:.3g} of its range"
+        assert err <= tolerance, f"{case}: {name} differs by {err:.3g} of its range"
         compared += 1
     assert compared == len(spec["channels"]) >= 6

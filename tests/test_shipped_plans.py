@@ -32,6 +32,8 @@ def stale_copy(tmp_path, monkeypatch):
 
 
 def test_re_keying_keeps_the_plan_bit_for_bit(stale_copy):
+    """Today's code exports the shipped plan again (to round-off: ~1e-12 between CPUs), so the stale file moves to
+    the current key with its bits unchanged."""
     shipped, stale, new = stale_copy
     left = shipped_plans.upkeep(say=lambda _: None)
     assert left == list(shipped_plans.VARIANTS[1:])  # the others have no file here, and nothing is solved
@@ -43,6 +45,20 @@ def test_re_keying_keeps_the_plan_bit_for_bit(stale_copy):
             assert np.array_equal(a[k], b[k]), k
     ia, ib = json.loads(str(a["info"])), json.loads(str(b["info"]))
     assert ib["u"] == ia["u"] and all(ib[k] == ia[k] for k in shipped_plans.SOLVE_RECORD)
+
+
+def test_round_off_is_not_a_change_and_the_shipped_bits_are_kept(stale_copy):
+    """A shipped plan whose export differs from today's by round-off (here: every ankle coefficient scaled by
+    1 + 1e-13, as another CPU's vector units give; shipped_plans.ROUND_OFF is 1e-10) is re-keyed, and the new file
+    holds the shipped coefficients, not today's."""
+    _, stale, new = stale_copy
+    arrays = shipped_plans._read(stale)
+    arrays["ankle_c"] = arrays["ankle_c"] * (1.0 + 1e-13)
+    shipped_plans._write(stale, arrays)
+    left = shipped_plans.upkeep(say=lambda _: None)
+    assert left == list(shipped_plans.VARIANTS[1:]) and new.is_file() and not stale.exists()
+    kept = shipped_plans._read(new)
+    assert np.array_equal(kept["ankle_c"], arrays["ankle_c"])
 
 
 def test_a_changed_plan_is_not_re_keyed(stale_copy):
@@ -62,7 +78,7 @@ def test_a_changed_plan_is_not_re_keyed(stale_copy):
 
 def test_a_changed_residual_is_not_re_keyed(stale_copy, monkeypatch):
     """An edit of the plan's residual alone (here: its ZMP 1 mm further forward, the kind of edit 24a0e94's formula
-    fix was) leaves the export at the solved unknowns bit for bit the same, but moves the plan's record (its ZMP
+    fix was) leaves the export at the solved unknowns the same, but moves the plan's record (its ZMP
     margins) and the optimum: the plan is reported, not re-keyed."""
     _, stale, new = stale_copy
     zmp = balance.multibody_zmp
