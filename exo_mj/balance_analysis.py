@@ -263,6 +263,22 @@ def standing_pelvis_height(model):
     return float(d.xpos[model.body("pelvis").id][2])
 
 
+def sole_heights(model, qpos):
+    """(n, 2) world z (m) of the lowest corner of each foot's collision box [left, right] at every row of qpos
+    (n, nq): negative where MuJoCo's soft contact lets the sole sink into the floor (docs/balance.md, "The default
+    walk's spring force, split")."""
+    d = mujoco.MjData(model)
+    geoms = [model.geom(g).id for g in body.FOOT_GEOMS]
+    out = np.empty((len(qpos), 2))
+    for i, q in enumerate(np.asarray(qpos, float)):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        for f, g in enumerate(geoms):
+            # a box's lowest point: its centre less the half sizes along the rows of its frame's z components
+            out[i, f] = d.geom_xpos[g][2] - np.abs(d.geom_xmat[g][6:9]) @ model.geom_size[g]
+    return out
+
+
 def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):
     """How far each foot slid on the floor in each of its stances (module docstring, "slide of a foot").
 

@@ -7,8 +7,9 @@ turned to the convention of the gait literature (internal moments, extensor and 
 over the gait phase of each leg (the right leg half a cycle later), the start-up ramp left out.
 
 Usage: ``python -m exo_mj.balance_report RUN_DIR [MOMENTS.png [GROUND.png]]``: prints the table, the departure from
-the planned pelvis path and, with the world spring on, where in the cycle it pulls; writes the figures (moments
-beside Winter's; the ground reactions, ZMP and support polygon over time).
+the planned pelvis path and, with the world spring on, where in the cycle it pulls and what its force is made of
+(:func:`spring_split`); writes the figures (moments beside Winter's; the ground reactions, ZMP and support polygon
+over time).
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ WINTER_PEAKS = (
     ("ankle", "ankle plantarflexor", +1, (0.45, 0.50), (1.4, 1.6)),
 )
 BINS = 50
+#: spring_split's heel strikes: from STRIKE_WINDOW_S[0] before to STRIKE_WINDOW_S[1] after every sample where the
+#: spring's force exceeds STRIKE_FRACTION of the weight (the walk's peaks: docs/balance.md#where-the-spring-pulls)
+STRIKE_FRACTION = 0.15
+STRIKE_WINDOW_S = (0.01, 0.04)
 
 
 def phase_moments(run):
@@ -111,6 +116,69 @@ def spring_by_phase(run, bins=10):
     return sc.mode == "walk", rows
 
 
+def spring_parts(t, dt, ref_xz, q_xz, gains, force, weight_n):
+    """The world spring's force on the pelvis split into its parts, each a fraction of the weight.
+
+    Args:
+        t: (n,) sample times (s), increasing. dt: the body step (s), the reference's time grid (sample k at k dt).
+        ref_xz: (nt, 2) the planned pelvis x, z on that grid (m). q_xz: (n, 2) the body's pelvis x, z at t (m).
+        gains: (2, 2) [[k_x, k_z], [c_x, c_z]], stiffness (N/m) and damping (N s/m). force: (n, 2) the recorded
+            spring force x, z (N). weight_n: the weight (N).
+    Returns a dict: ``rms``, ``rms_x``, ``rms_z`` of the force; ``x_stiffness``, ``x_damper``: RMS of k_x e_x and
+    c_x e_x' (e = reference - body; the reference's rate as the spring takes it, a forward difference on its grid,
+    the body's a central difference of the samples, second order at the ends); ``z_mean``; ``strike_time_share`` and
+    ``strike_share_of_mean_square``: the heel strikes (STRIKE_*) in time and in the force's mean square;
+    ``rms_outside_strikes``; ``residual``: RMS of force - k e - c e' over both axes (the rate estimates' error).
+    """
+    t = np.asarray(t, float)
+    k = np.minimum(np.round(t / dt).astype(int), len(ref_xz) - 2)
+    e = ref_xz[k] - q_xz
+    e_rate = (ref_xz[k + 1] - ref_xz[k]) / dt - np.gradient(q_xz, t, axis=0, edge_order=2)
+    stiff, damp = gains[0] * e, gains[1] * e_rate
+    f2 = (force ** 2).sum(axis=1)
+    strong = t[np.sqrt(f2) > STRIKE_FRACTION * weight_n]
+    strike = np.zeros(t.size, bool)
+    for ts in strong:
+        strike |= (t > ts - STRIKE_WINDOW_S[0]) & (t < ts + STRIKE_WINDOW_S[1])
+
+    def rms(v):
+        return float(np.sqrt(np.mean(v ** 2))) / weight_n
+
+    return {"rms": float(np.sqrt(f2.mean())) / weight_n, "rms_x": rms(force[:, 0]), "rms_z": rms(force[:, 1]),
+            "x_stiffness": rms(stiff[:, 0]), "x_damper": rms(damp[:, 0]),
+            "z_mean": float(force[:, 1].mean()) / weight_n,
+            "strike_time_share": float(strike.mean()),
+            "strike_share_of_mean_square": float(f2[strike].sum() / f2.sum()) if f2.sum() > 0 else 0.0,
+            "rms_outside_strikes": float(np.sqrt(f2[~strike].mean())) / weight_n if (~strike).any() else 0.0,
+            "residual": float(np.sqrt(np.mean(((force - stiff - damp) ** 2).sum(axis=1)))) / weight_n}
+
+
+def spring_split(run):
+    """:func:`spring_parts` of a saved run with the world spring on (None when it is off), over the samples after
+    the walk's start ramp and the scenario's ``sim.metrics_skip``, with the lower sole's height (m; the floor at 0)
+    added: ``sole_median_m``, ``sole_p05_m``, ``sole_p95_m`` (balance_analysis.sole_heights)."""
+    from exo_mj import balance_analysis, motion
+    from exo_mj import scenario as scn
+
+    force = np.stack([run.channel("balance_force_x"), run.channel("balance_force_z")], axis=1)
+    if not np.any(force):
+        return None
+    sc = scn.load(run.path / "scenario.toml")
+    model = balance_analysis.run_model(sc)
+    dt = sc.sim.body_timestep
+    ref = motion.GAITS[sc.mode](model, sc.motion, dt, sc.duration + dt)
+    root = [model.jnt_qposadr[model.joint(j).id] for j in ("root_x", "root_z")]
+    t = run.time
+    keep = t >= max(sc.sim.metrics_skip, sc.motion.start_ramp if sc.mode == "walk" else 0.0)
+    gains = np.array([sc.balance.stiffness[:2], sc.balance.damping[:2]], float)
+    parts = spring_parts(t[keep], dt, ref.qpos[:, root], run.qpos[keep][:, root], gains, force[keep],
+                         balance_analysis.weight(model))
+    sole = balance_analysis.sole_heights(model, run.qpos[keep]).min(axis=1)
+    parts.update(sole_median_m=float(np.median(sole)), sole_p05_m=float(np.percentile(sole, 5)),
+                 sole_p95_m=float(np.percentile(sole, 95)))
+    return parts
+
+
 def figure(run, path):
     """Hip, knee and ankle moment per kg over the cycle, Winter's peak ranges as bars at their phases."""
     import matplotlib
@@ -193,6 +261,14 @@ def main(argv=None):
         print(f"world spring force (N) per bin ({unit}): mean x, largest |x|, mean z, largest |z|")
         for a, b, mx, px, mz, pz in rows:
             print(f"  {scale * a:5.1f}-{scale * b:5.1f}  {mx:7.1f} {px:7.1f} {mz:7.1f} {pz:7.1f}")
+        p = spring_split(run)
+        print(f"world spring force, % of the weight (RMS): {100 * p['rms']:.2f}; x {100 * p['rms_x']:.2f} (stiffness "
+              f"{100 * p['x_stiffness']:.2f}, damper {100 * p['x_damper']:.2f}), z {100 * p['rms_z']:.2f} (its mean "
+              f"{100 * p['z_mean']:.2f}); heel strikes {100 * p['strike_share_of_mean_square']:.0f} % of the mean "
+              f"square in {100 * p['strike_time_share']:.1f} % of the time, outside them "
+              f"{100 * p['rms_outside_strikes']:.2f}; recomposition residual {100 * p['residual']:.2f}")
+        print(f"lower sole below the floor: median {-1e3 * p['sole_median_m']:.2f} mm "
+              f"(5-95 %: {-1e3 * p['sole_p95_m']:.2f}-{-1e3 * p['sole_p05_m']:.2f} mm)")
     if len(argv) > 1:
         print(figure(run, argv[1]))
     if len(argv) > 2:

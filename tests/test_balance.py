@@ -95,6 +95,71 @@ def test_foot_slides_count_sliding_not_rolling(model):
     assert right.shape == (2, 2) and right[:, 0].sum() < 0.01 - 1e-3  # the 70 ms off the floor did not count
 
 
+def test_sole_heights_are_the_lowest_corners_of_the_foot_boxes(model):
+    """balance_analysis.sole_heights against the lowest of the 8 corners of each foot box, posed by MuJoCo; and the
+    body lowered by 3 mm lowers both soles by exactly that."""
+    q = body.keyframe_qpos(model, "walk_start")
+    q[model.jnt_qposadr[model.joint("root_pitch").id]] += 0.07  # tilted: a heel or a toe edge lowest
+    low = q.copy()
+    low[model.jnt_qposadr[model.joint("root_z").id]] -= 0.003
+    h = balance_analysis.sole_heights(model, np.stack([q, low]))
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    for f, name in enumerate(body.FOOT_GEOMS):
+        g = model.geom(name).id
+        corners = d.geom_xpos[g] + (signs * model.geom_size[g]) @ d.geom_xmat[g].reshape(3, 3).T
+        assert h[0, f] == pytest.approx(corners[:, 2].min(), abs=1e-14)
+    np.testing.assert_allclose(h[1], h[0] - 0.003, atol=1e-14)
+
+
+def test_spring_parts_split_a_known_spring_force():
+    """balance_report.spring_parts on a constructed run: the body off a planned path by known errors, the force
+    made as the spring makes it (k e + c (the plan's forward difference on its grid - the body's exact rate)), one
+    500 N spike. The stiffness part is exact; the damper part and the residual carry only the central difference of
+    the body's samples, h^2 / 6 times its third derivative; the heel-strike window is the
+    spike's, 10 ms before to 40 ms after (the samples 1.5 ms apart: no window edge falls on one)."""
+    from exo_mj import balance_report
+
+    dt, w, c = 5e-4, 2000.0, 1e3
+    om1, om2 = 2 * np.pi * 1.1, 2 * np.pi * 2.2
+
+    def plan_at(tt):
+        return np.stack([0.8 * tt + 0.01 * np.sin(om1 * tt), 0.9 + 0.005 * np.sin(om2 * tt)], axis=1)
+
+    def plan_rate_at(tt):
+        return np.stack([0.8 + 0.01 * om1 * np.cos(om1 * tt), 0.005 * om2 * np.cos(om2 * tt)], axis=1)
+
+    plan = plan_at(np.arange(4100) * dt)
+    k = np.arange(1333) * 3  # every third body step
+    t = k * dt
+    ph = om1 * t + 0.3
+    e = np.stack([0.006 * np.sin(ph) + 0.001, np.full(t.size, 0.003)], axis=1)  # plan - body at the samples
+    body_xz = plan_at(t) - e
+    body_rate = plan_rate_at(t) - np.stack([0.006 * om1 * np.cos(ph), np.zeros(t.size)], axis=1)
+    gains = np.array([[1e4, 1e4], [c, c]])
+    damper = c * ((plan[k + 1] - plan[k]) / dt - body_rate)
+    force = gains[0] * e + damper
+    spike = (t > 1.0) & (t < 1.01)
+    force[spike, 1] += 500.0
+    p = balance_report.spring_parts(t, dt, plan, body_xz, gains, force, w)
+    assert p["x_stiffness"] == pytest.approx(np.sqrt(np.mean((1e4 * e[:, 0]) ** 2)) / w, rel=1e-12)
+    # the central difference's error h^2/6 |x'''| (twice that at the two ends, one-sided second order), x and z
+    h2 = (3 * dt) ** 2 / 6
+    third = np.array([om1 ** 3 * 0.016, om2 ** 3 * 0.005])  # bounds of the body's third derivatives (m/s^3)
+    assert abs(p["x_damper"] - np.sqrt(np.mean(damper[:, 0] ** 2)) / w) < 2 * c * h2 * third[0] / w
+    spiked = np.zeros_like(force)
+    spiked[spike, 1] = 500.0
+    assert abs(p["residual"] - np.sqrt(np.mean((spiked ** 2).sum(axis=1))) / w) < 2 * c * h2 * np.hypot(*third) / w
+    assert p["z_mean"] == pytest.approx(force[:, 1].mean() / w, rel=1e-12)
+    window = (t > t[spike][0] - 0.01) & (t < t[spike][-1] + 0.04)  # 0.9905-1.0495 s: the samples 661-699
+    assert window.sum() == 39 and p["strike_time_share"] == pytest.approx(window.mean(), rel=1e-12)
+    f2 = (force ** 2).sum(axis=1)
+    assert p["rms_outside_strikes"] == pytest.approx(np.sqrt(f2[~window].mean()) / w, rel=1e-12)
+    assert p["strike_share_of_mean_square"] == pytest.approx(f2[window].sum() / f2.sum(), rel=1e-12)
+
+
 def test_zmp_is_undefined_while_the_support_carries_almost_nothing(model):
     """The body held 0.1 m above the floor by the spring alone (no contact): a spring carrying 100 N puts the ZMP
     under the pitch hinge's anchor (its force acts there; no couple, no x force), in both twins; carrying 5 N (under
