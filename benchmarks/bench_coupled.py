@@ -48,6 +48,7 @@ from numba.extending import intrinsic  # noqa: E402
 
 from exo_mj import fast_loop as fl  # noqa: E402
 from exo_mj import mjc  # noqa: E402
+from exo_mj.hydraulics.rosw import block_jacobian, update_inverses  # noqa: E402
 
 from exo_mj import body, motion  # noqa: E402
 from exo_mj.constants import CYLINDERS  # noqa: E402
@@ -184,23 +185,55 @@ def _mobility_n(adr, mjv, efc, sa, iv, fv, n):
 
 
 @njit(cache=False)
-def _hydraulics_n(ha, iv, fv, n):
+def _hydraulics_n(ha, iv, fv, n, y0, t0):
+    """n body steps' hydraulics, each from the state y0 at the time t0 (s) that a body step handed them (its rods
+    synced): held there, the step neither drifts nor refreshes its Jacobian after the first call."""
+    y = ha[0]
     for _ in range(n):
+        y[:] = y0
+        fv[fl.F_HT] = t0
         fl._hydraulics(ha, iv, fv)
+
+
+@njit(cache=False)
+def _refresh_n(ha, h, paired, n):
+    """n Jacobian refreshes as the loop makes them: the block Jacobian and the inverses of W the next step uses."""
+    (y, U, hA, S, G, D, _, O, OG, _, _, _, _, _, winv_pump, winv_drive, jac_supply, _, f0, yp, fp, fd_scale,
+     jac_pump, jac_drive, _, _, winv_pump2, winv_drive2, _, _, _, _, stale) = ha
+    for _ in range(n):
+        block_jacobian(0.0, y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
+        stale[:] = 1
+        update_inverses(h, paired, jac_pump, jac_drive, winv_pump, winv_drive, winv_pump2, winv_drive2, stale)
 
 
 def breakdown(sc, n=2000):
     """Where one body step's time goes in the compiled loop: each part timed alone in a compiled loop of n calls
     (no Python in between) at the same state 0.5 s into the stand-up (state restored between parts), the least of
-    5 such timings; 'glue' is the whole step (the compiled loop, recording at the record rate) minus the parts.
-    Microseconds per body step."""
+    5 such timings; the hydraulics from the state a body step hands them (each call from it again: alone, without
+    the body, they would drift), plus the Jacobian refreshes at the rate of the 1000 steps before; 'glue' is the
+    whole step (the compiled loop, recording at the record rate) minus the parts. Microseconds per body step."""
     model, ref, sim = build_body_simulation(sc)
     s = sc.sim
     sim.prepare()
     sim.settle(s.settle_time)
+    hs = sim.hs
+    refreshes = hs.jacobian_refreshes
     for _ in range(1000):
         sim.step()
-    d, hs = sim.data, sim.hs
+    refreshes = (hs.jacobian_refreshes - refreshes) / 1000  # per body step, as the run makes them
+    # one more step, its hydraulics' starting state kept (the rods synced to the body, as the loop hands it over)
+    advance, handed = sim._advance_hydraulics, []
+
+    def keep(dt, h):
+        handed.append((hs.y.copy(), hs.t))
+        return advance(dt, h)
+    sim._advance_hydraulics = keep
+    try:
+        sim.step()
+    finally:
+        sim._advance_hydraulics = advance
+    y_handed, t_handed = handed[0]
+    d = sim.data
     saved = (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), hs.y.copy(), hs.t, sim.time, sim._steps)
     fast = sim._fast_stepper()
     m_, d_ = model._address, d._address
@@ -237,7 +270,9 @@ def breakdown(sc, n=2000):
            "mobility refresh (per step, 1 in mobility_interval)": per_call(
                lambda k: _mobility_n(f.adr, f.mjv, f.efc, f.sa, f.iv, f.fv, k)) / s.mobility_interval,
            "hydraulics (compiled sub-steps, Jacobian refreshes included)": per_call(
-               lambda k: _hydraulics_n(f.ha, f.iv, f.fv, k))}
+               lambda k: _hydraulics_n(f.ha, f.iv, f.fv, k, y_handed, t_handed))
+           + refreshes * per_call(lambda k: _refresh_n(f.ha, s.hydraulic_substep, s.step_tolerance > 0.0, k),
+                                  calls=max(n // 20, 10))}
     from exo_mj.recorder import BoundsCheck, Recorder, body_record_index
 
     every = max(1, int(round(1.0 / (s.record_rate * s.body_timestep))))
