@@ -292,8 +292,9 @@ def breakdown(sc, n=2000):
 
 
 def breakdown_python(sc, n=2000):
-    """Where one body step's time goes on the Python path (stepping="python"): each part timed alone, n times, at the same state 0.5 s into the stand-up
-    (state restored between parts); 'glue' is the whole step minus the parts. Microseconds per body step."""
+    """Where one body step's time goes on the Python path (stepping="python"): each part timed alone, n times, at
+    the same state 0.5 s into the stand-up (state restored between parts); 'glue' is the whole step minus the
+    parts. Microseconds per body step."""
     model, _, sim = build_body_simulation(sc, stepping="python")  # exactly as `exo-mj run` builds it
     s = sc.sim
     dt = s.body_timestep
