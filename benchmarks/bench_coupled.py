@@ -48,7 +48,6 @@ from numba.extending import intrinsic  # noqa: E402
 
 from exo_mj import fast_loop as fl  # noqa: E402
 from exo_mj import mjc  # noqa: E402
-from exo_mj.hydraulics.rosw import block_jacobian, update_inverses  # noqa: E402
 
 from exo_mj import body, motion  # noqa: E402
 from exo_mj.constants import CYLINDERS  # noqa: E402
@@ -185,25 +184,17 @@ def _mobility_n(adr, mjv, efc, sa, iv, fv, n):
 
 
 @njit(cache=False)
-def _hydraulics_n(ha, iv, fv, n, y0, t0):
+def _hydraulics_n(ha, iv, fv, n, y0, t0, refresh):
     """n body steps' hydraulics, each from the state y0 at the time t0 (s) that a body step handed them (its rods
-    synced): held there, the step neither drifts nor refreshes its Jacobian after the first call."""
+    synced): held there, the step neither drifts nor refreshes its Jacobian after the first call; with ``refresh``
+    every call refreshes it first, as the loop does every ``jacobian_refresh`` (s)."""
     y = ha[0]
     for _ in range(n):
         y[:] = y0
         fv[fl.F_HT] = t0
+        if refresh:
+            fv[fl.F_JACT] = -np.inf
         fl._hydraulics(ha, iv, fv)
-
-
-@njit(cache=False)
-def _refresh_n(ha, h, paired, n):
-    """n Jacobian refreshes as the loop makes them: the block Jacobian and the inverses of W the next step uses."""
-    (y, U, hA, S, G, D, _, O, OG, _, _, _, _, _, winv_pump, winv_drive, jac_supply, _, f0, yp, fp, fd_scale,
-     jac_pump, jac_drive, _, _, winv_pump2, winv_drive2, _, _, _, _, stale) = ha
-    for _ in range(n):
-        block_jacobian(0.0, y, G, S, D, U, hA, fd_scale, f0, yp, fp, O, OG, jac_pump, jac_drive, jac_supply)
-        stale[:] = 1
-        update_inverses(h, paired, jac_pump, jac_drive, winv_pump, winv_drive, winv_pump2, winv_drive2, stale)
 
 
 def breakdown(sc, n=2000):
@@ -265,14 +256,13 @@ def breakdown(sc, n=2000):
     else:
         second = ("MuJoCo mj_forwardSkip (new force) + mj_checkAcc + mj_implicit",
                   lambda k: _second_pass_n(m_, d_, k, stage))
+    held = per_call(lambda k: _hydraulics_n(f.ha, f.iv, f.fv, k, y_handed, t_handed, False))
     out = {"MuJoCo mj_forward": per_call(lambda k: _forward_n(m_, d_, k)),
            second[0]: per_call(second[1]),
            "mobility refresh (per step, 1 in mobility_interval)": per_call(
                lambda k: _mobility_n(f.adr, f.mjv, f.efc, f.sa, f.iv, f.fv, k)) / s.mobility_interval,
-           "hydraulics (compiled sub-steps, Jacobian refreshes included)": per_call(
-               lambda k: _hydraulics_n(f.ha, f.iv, f.fv, k, y_handed, t_handed))
-           + refreshes * per_call(lambda k: _refresh_n(f.ha, s.hydraulic_substep, s.step_tolerance > 0.0, k),
-                                  calls=max(n // 20, 10))}
+           "hydraulics (compiled sub-steps, Jacobian refreshes included)": held + refreshes * (per_call(
+               lambda k: _hydraulics_n(f.ha, f.iv, f.fv, k, y_handed, t_handed, True), calls=max(n // 20, 10)) - held)}
     from exo_mj.recorder import BoundsCheck, Recorder, body_record_index
 
     every = max(1, int(round(1.0 / (s.record_rate * s.body_timestep))))

@@ -264,19 +264,16 @@ def standing_pelvis_height(model):
 
 
 def sole_heights(model, qpos):
-    """(n, 2) world z (m) of the lowest corner of each foot's collision box [left, right] at every row of qpos
-    (n, nq): negative where MuJoCo's soft contact lets the sole sink into the floor (docs/balance.md, "The default
-    walk's spring force, split")."""
-    d = mujoco.MjData(model)
-    geoms = [model.geom(g).id for g in body.FOOT_GEOMS]
-    out = np.empty((len(qpos), 2))
-    for i, q in enumerate(np.asarray(qpos, float)):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(model, d)
-        for f, g in enumerate(geoms):
-            # a box's lowest point: its centre less the half sizes along the rows of its frame's z components
-            out[i, f] = d.geom_xpos[g][2] - np.abs(d.geom_xmat[g][6:9]) @ model.geom_size[g]
-    return out
+    """(n, 2) world z (m) of the lower sole corner (heel or toe) of each foot [left, right] at every row of qpos
+    (n, nq), from the planar chain the planners use (``motion._Planar.feet``, all samples at once): negative where
+    MuJoCo's soft contact lets the sole sink into the floor (docs/balance.md, "The default walk's spring force,
+    split")."""
+    from exo_mj import motion
+
+    qpos = np.asarray(qpos, float)
+    corners, _ = motion._Planar(model).feet(qpos)
+    z0 = qpos[:, model.jnt_qposadr[model.joint("root_z").id]] + model.body_pos[model.body("pelvis").id][2]
+    return np.stack([np.minimum(heel[:, 1], toe[:, 1]) for heel, toe in corners], axis=1) + z0[:, None]
 
 
 def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):

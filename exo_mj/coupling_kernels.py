@@ -15,8 +15,6 @@ import math
 import numpy as np
 from numba import njit
 
-# the linear second pass's sums may be reordered (vectorised): its result is the same on every path that runs it
-_REASSOC = {"contract", "arcp", "nsz", "reassoc"}
 # mjtConstraintState.mjCNSTRSTATE_QUADRATIC; exo_mj.coupling checks it against MuJoCo's enum at import
 CNSTRSTATE_QUADRATIC = 1
 
