@@ -490,5 +490,10 @@ def walk_gait(model, motion, dt, duration):
 
         solution = balance.planned_walk(model, motion.stride_time, arm_swing=motion.arm_swing,
                                         heel_off=motion.heel_off, export=motion.walk_export)
-    return walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing, solution=solution,
-                start_ramp=motion.start_ramp, start_phase=motion.start_phase)
+    ref = walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing, solution=solution,
+               start_ramp=motion.start_ramp, start_phase=motion.start_phase)
+    if motion.floor_compliance:  # the feet sink and tilt on MuJoCo's soft floor under the planned loads
+        from exo_mj import floor_compliance
+
+        ref = floor_compliance.compensate(model, ref)[0]
+    return ref

@@ -119,6 +119,10 @@ class Motion(_Section):
     walk_export: str = key("periodic", doc="walk (zmp plan): the plan's ankle and knee departure as one periodic "
                            "spline or as two pieces split at the heel strikes (piecewise; always with heel_off)",
                            choices=("periodic", "piecewise"))
+    floor_compliance: bool = key(True, doc="walk: the planned pelvis path on MuJoCo's soft floor, lowered by the "
+                                 "static sink of the soles under the planned ground wrench (2-4 mm; the joints' "
+                                 "references unchanged; exo_mj.floor_compliance, docs/balance.md); false: the plan's "
+                                 "rigid floor (before session 12)")
     leg_load_amplitude: tuple = key([1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
                                     "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False)
     arm_load_amplitude: tuple = key([1000.0, 1000.0], "N", 0.0, 1e5,

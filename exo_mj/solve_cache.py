@@ -228,11 +228,12 @@ def memo(kind, key, make):
 
 def _plans_digest():
     """Digest of what a gait's reference can read besides its own file: the walk planner (exo_mj/balance.py, whose
-    solve cache is keyed by its code) and the shipped plans (models/solves/, read for their very key, so replacing
-    a file without a code edit would otherwise leave a stale reference in the cache)."""
-    from exo_mj import balance
+    solve cache is keyed by its code), the floor's compliance (exo_mj/floor_compliance.py) and the shipped plans
+    (models/solves/, read for their very key, so replacing a file without a code edit would otherwise leave a stale
+    reference in the cache)."""
+    from exo_mj import balance, floor_compliance
 
-    return _bytes_digest(balance.__file__, *sorted(balance.SHIPPED.glob("*.npz")))
+    return _bytes_digest(balance.__file__, floor_compliance.__file__, *sorted(balance.SHIPPED.glob("*.npz")))
 
 
 def _bytes_digest(*paths):

@@ -1,0 +1,211 @@
+"""The walk's planned pelvis path on MuJoCo's compliant floor: the loaded soles sink under their planned loads.
+
+The planners (exo_mj.balance, exo_mj.motion.walk) put the soles on a rigid floor at z = 0. MuJoCo's contact is
+soft: at rest a contact row carries f = K imp |d| / R (aref / R of MuJoCo's engine_core_constraint.c at zero
+acceleration and velocity; d the penetration, K and imp from solref / solimp, R the row's regularisation, which
+grows with the foot's ``body_invweight0``), so each sole corner is a spring whose stiffness the model sets: 199 kN/m
+per corner of the default model, 0.80 MN/m for a flat foot. Under the walk's loads the lower sole sits 2-4 mm in the
+floor (docs/balance.md, "The default walk's spring force, split"), the body with it, and the world spring, whose
+anchor follows the planned pelvis path, read that sink as 34 N of mean force.
+
+:func:`compensate` gives the plan's pelvis path on that floor, a named reduced level of the foot-floor contact
+(static corner springs: no creep, no dynamics of the sink):
+
+1. the planned ground wrench: ``mj_inverse`` of the reference with the constraints off (the root's generalised
+   force is what the floor must supply), smoothed over ``WRENCH_SMOOTH_S`` (the reference's pelvis height has kinks
+   where the lowest sole corner changes; their spikes, -3 to 18 times the weight within 15 ms, are no load a body
+   follows): vertical force F and centre of pressure x_c;
+2. the load of each foot: the feet on the floor in the plan (a sole corner within ``CONTACT_TOL_M``) carry F by the
+   lever rule between the trailing foot's front and the leading foot's rear contact point (:func:`foot_loads`);
+3. each loaded foot's heel and toe corner pairs carry its load by the lever rule about its own centre of pressure,
+   each pair sinking to the depth where MuJoCo's rows carry it (:func:`corner_force_curve`, :func:`sole_sinks`);
+4. the pelvis is lowered by the load-weighted sink of the sole under each foot's ankle, smoothed over
+   ``SINK_SMOOTH_S``.
+
+The joint angles, and so the cylinders' reference lengths, stay the plan's: only the pelvis path, the world
+spring's anchor, moves. Taking the flat stance foot's tilt (the two pairs' sinks differ by up to 4 mm over the
+0.29 m sole) into the ankle, or turning the anchor with the foot, was tried and made the spring's x force larger
+(docs/balance.md, "The plan on the compliant floor").
+"""
+
+import mujoco
+import numpy as np
+
+from exo_mj import body
+from exo_mj import constants as C
+
+#: a planned sole corner this close to the floor (m) is on it
+CONTACT_TOL_M = 0.5e-3
+#: Gaussian smoothing (s, standard deviation) of the planned ground wrench and of the sinks
+WRENCH_SMOOTH_S = 0.025
+SINK_SMOOTH_S = 0.01
+#: the penetrations (m) at which the corner force is tabulated
+_DEPTHS = np.linspace(0.0, 0.012, 49)
+
+
+def corner_force_curve(model, geom, pose, depths=_DEPTHS):
+    """(depths (m), force (N)) of one corner of box ``geom`` (id) at rest on MuJoCo's floor: the normal force its
+    contact's rows carry at zero acceleration and velocity, sum over the rows (pyramidal edges) of K imp |d| / R, read
+    from MuJoCo's efc_KBIP and efc_R after ``pose(data, depth)`` has put the geom ``depth`` into the floor and
+    ``mj_forward``; each contact of the geom gives one sample at its own depth. So the curve follows the model's
+    solref, solimp, impratio and masses."""
+    data = mujoco.MjData(model)
+    samples = [(0.0, 0.0)]
+    for depth in depths[1:]:
+        pose(data, depth)
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        for c in range(data.ncon):
+            con = data.contact[c]
+            if geom not in (con.geom1, con.geom2) or con.efc_address < 0 or con.dist >= 0:
+                continue
+            rows = slice(con.efc_address, con.efc_address + (2 * (con.dim - 1) if con.dim > 1 else 1))
+            kbip, r = data.efc_KBIP[rows], data.efc_R[rows]
+            samples.append((-con.dist, float(np.sum(kbip[:, 0] * kbip[:, 2] * -con.dist / r))))
+    if len(samples) == 1:
+        raise ValueError(f"geom {geom} made no contact with the floor at depths up to {depths[-1]} m")
+    d, f = np.array(sorted(samples)).T
+    return depths, np.interp(depths, d, f)
+
+
+def foot_corner_curve(model, foot=0):
+    """:func:`corner_force_curve` of the sole of ``foot`` (0 left, 1 right): the ``standing`` keyframe lowered into
+    the floor."""
+    q0 = body.keyframe_qpos(model, "standing")
+    az = model.jnt_qposadr[model.joint("root_z").id]
+    name = body.FOOT_GEOMS[foot]
+    data = mujoco.MjData(model)
+    data.qpos[:] = q0
+    mujoco.mj_kinematics(model, data)
+    lowest = float(min(body.sole_corner_heights(model, data, name)))
+
+    def pose(d, depth):
+        d.qpos[:] = q0
+        d.qpos[az] += -lowest - depth
+
+    return corner_force_curve(model, model.geom(name).id, pose)
+
+
+def planned_ground_wrench(model, t, qpos):
+    """(F_x, F_z, M) (each (k,); N, N, N m) the floor must supply to the motion qpos (k, nq) sampled at t (s):
+    the root's generalised force of ``mj_inverse`` with the constraints off (rates by central differences), and
+    M = x_c F_z, the moment about the world origin's vertical of the centre of pressure x_c on the floor z = 0."""
+    m = body._copy_without_constraints(model)
+    data = mujoco.MjData(m)
+    qvel = np.gradient(qpos, t, axis=0)
+    qacc = np.gradient(qvel, t, axis=0)
+    dof = [m.jnt_dofadr[m.joint(j).id] for j in C.ROOT_JOINTS]
+    jp = m.joint("root_pitch").id
+    out = np.empty((len(t), 3))
+    for k in range(len(t)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = qpos[k], qvel[k], qacc[k]
+        mujoco.mj_inverse(m, data)
+        fx, fz, tau = data.qfrc_inverse[dof]
+        a = data.xanchor[jp]
+        tau_y = tau * data.xaxis[jp][1]  # the hinge's torque about +y
+        # the wrench (fx, fz) at (x_c, 0): tau_y = (0 - a_z) fx - (x_c - a_x) fz
+        out[k] = fx, fz, a[0] * fz - (tau_y + a[2] * fx)
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+def _feet_world(pl, model, qpos):
+    """World planar (x, z) of each foot's heel and toe (2, 2, k, 2), its body origin (2, k, 2) and pitch (2, k)."""
+    ax, az = (model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS[:2])
+    off = np.stack([qpos[:, ax], qpos[:, az]], axis=1) + model.body_pos[pl.pelvis][[0, 2]]
+    ang, pos = pl.frames(qpos)
+    corners, _ = pl.feet(qpos)
+    hc = np.array([[h + off, c + off] for h, c in corners])
+    fb = [b for b, _, _ in pl.foot_geom]
+    return hc, np.stack([pos[:, b] + off for b in fb]), np.stack([ang[:, b] for b in fb])
+
+
+def foot_loads(corners, fz, x_c, tol=CONTACT_TOL_M):
+    """Vertical load (2, k) (N) and own centre of pressure x (2, k) (m) of each foot, from the whole support's F_z and
+    x_c (k,) and the planned heel / toe corners (2, 2, k, 2): the feet with a corner within ``tol`` of the floor
+    carry the load, shared by the lever rule between the trailing foot's front and the leading foot's rear contact
+    point (half each where the feet's spans overlap); a foot's own centre of pressure is x_c clipped to its contact
+    span, or that point where the load is shared between them."""
+    k = fz.size
+    x, z = corners[..., 0], corners[..., 1]  # (2 feet, 2 corners, k)
+    on = z < tol
+    big = 1e9
+    lo = np.where(on, x, big).min(axis=1)  # each foot's rear contact x (2, k)
+    hi = np.where(on, x, -big).max(axis=1)
+    touching = on.any(axis=1)
+    load = np.zeros((2, k))
+    cop = np.where(touching, np.clip(x_c, lo, hi), np.nan)
+    both = touching.all(axis=0)
+    lead = np.argmax(np.where(touching, lo, -big), axis=0)  # the foot ahead (its rear point the furthest forward)
+    trail = 1 - lead
+    idx = np.arange(k)
+    x_t, x_l = hi[trail, idx], lo[lead, idx]
+    apart = x_l > x_t
+    s = np.clip((x_c - x_t) / np.where(apart, x_l - x_t, 1.0), 0.0, 1.0)
+    # feet side by side (their spans overlap): the load is not determined by statics; each carries half
+    s = np.where(apart, s, 0.5)
+    load[lead, idx] = np.where(both, s, touching[lead, idx]) * fz
+    load[trail, idx] = np.where(both, 1.0 - s, touching[trail, idx]) * fz
+    between = both & apart & (s > 0.0) & (s < 1.0)
+    cop[lead, idx] = np.where(between, x_l, cop[lead, idx])
+    cop[trail, idx] = np.where(between, x_t, cop[trail, idx])
+    return load, cop
+
+
+def sole_sinks(corners, load, cop, depths, force, tol=CONTACT_TOL_M):
+    """Sink (2 feet, 2 [heel, toe], k) (m) of each foot's heel and toe corner pair under its load (2, k) (N): a flat
+    foot's pairs carry it by the lever rule about the foot's own centre of pressure cop (2, k) (m), a foot on one edge
+    carries it there; each pair sinks to the depth where two corners of the corner curve (depths (m), force (N) per
+    corner) carry its share, linear beyond the curve's last point."""
+    x, z = corners[..., 0], corners[..., 1]
+    on = z < tol
+    flat = on.all(axis=1)
+    span = x[:, 1] - x[:, 0]
+    w_toe = np.where(flat, np.clip((np.nan_to_num(cop) - x[:, 0]) / span, 0.0, 1.0), on[:, 1].astype(float))
+    per_corner = np.stack([(1.0 - w_toe) * load, w_toe * load], axis=1) / 2.0
+    slope = (depths[-1] - depths[-2]) / (force[-1] - force[-2])
+    return np.where(per_corner > force[-1], depths[-1] + (per_corner - force[-1]) * slope,
+                    np.interp(per_corner, force, depths))
+
+
+def sink_under(corners, sinks, x, tol=CONTACT_TOL_M):
+    """Sink (2, k) (m) of each foot's sole under the points x (2, k) (m): linear between the heel and toe pair of a
+    flat foot, the edge's sink for a foot on one edge (it pivots there), 0 in the air."""
+    on = corners[..., 1] < tol
+    xh, xt = corners[:, 0, :, 0], corners[:, 1, :, 0]
+    s = np.clip((x - xh) / (xt - xh), 0.0, 1.0)
+    flat = sinks[:, 0] + s * (sinks[:, 1] - sinks[:, 0])
+    return np.where(on.all(axis=1), flat, np.where(on[:, 0], sinks[:, 0], np.where(on[:, 1], sinks[:, 1], 0.0)))
+
+
+def _smooth(v, dt, sigma):
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(v, sigma / dt, axis=-1, mode="nearest")
+
+
+def compensate(model, ref):
+    """The reference ``ref`` (exo_mj.motion.Reference) with its pelvis path on MuJoCo's compliant floor (module
+    docstring): returns (Reference, info); the joint angles and the cylinder lengths are ref's own arrays' values,
+    the pelvis height (root_z) lowered. info: ``pelvis_drop_median_m``, ``pelvis_drop_max_m`` and ``sink_max_m``
+    (the deepest corner pair, m)."""
+    from exo_mj import motion
+
+    pl = motion._Planar(model)
+    t, q = ref.t, ref.qpos
+    dt = float(t[1] - t[0])
+    _, fz, moment = planned_ground_wrench(model, t, q)
+    weight = float(model.body_subtreemass[0] * -model.opt.gravity[2])
+    fz = np.maximum(_smooth(fz, dt, WRENCH_SMOOTH_S), 0.0)
+    x_c = _smooth(moment, dt, WRENCH_SMOOTH_S) / np.maximum(fz, 0.05 * weight)
+    corners, origin, _ = _feet_world(pl, model, q)
+    load, cop = foot_loads(corners, fz, x_c)
+    depths, force = foot_corner_curve(model)
+    sinks = sole_sinks(corners, load, cop, depths, force)
+    share = load / np.maximum(fz, 1e-9)
+    drop = _smooth(np.einsum("fk,fk->k", share, sink_under(corners, sinks, origin[..., 0])), dt, SINK_SMOOTH_S)
+    q_new = q.copy()
+    q_new[:, model.jnt_qposadr[model.joint("root_z").id]] -= drop
+    info = {"pelvis_drop_median_m": float(np.median(drop)), "pelvis_drop_max_m": float(drop.max()),
+            "sink_max_m": float(sinks.max())}
+    return motion.Reference(t, q_new, ref.lengths.copy(), ref.description + ", pelvis path on the compliant floor"), \
+        info
