@@ -270,10 +270,8 @@ def sole_heights(model, qpos):
     split")."""
     from exo_mj import motion
 
-    qpos = np.asarray(qpos, float)
-    corners, _ = motion._Planar(model).feet(qpos)
-    z0 = qpos[:, model.jnt_qposadr[model.joint("root_z").id]] + model.body_pos[model.body("pelvis").id][2]
-    return np.stack([np.minimum(heel[:, 1], toe[:, 1]) for heel, toe in corners], axis=1) + z0[:, None]
+    corners, _ = motion._Planar(model).feet_in_world(np.asarray(qpos, float))
+    return corners[..., 1].min(axis=1).T
 
 
 def foot_slides(model, t, qpos, loaded, gap_s=SLIP_GAP_S):

@@ -108,17 +108,6 @@ def planned_ground_wrench(model, t, qpos):
     return out[:, 0], out[:, 1], out[:, 2]
 
 
-def _feet_world(pl, model, qpos):
-    """World planar (x, z) of each foot's heel and toe (2, 2, k, 2), its body origin (2, k, 2) and pitch (2, k)."""
-    ax, az = (model.jnt_qposadr[model.joint(j).id] for j in C.ROOT_JOINTS[:2])
-    off = np.stack([qpos[:, ax], qpos[:, az]], axis=1) + model.body_pos[pl.pelvis][[0, 2]]
-    ang, pos = pl.frames(qpos)
-    corners, _ = pl.feet(qpos)
-    hc = np.array([[h + off, c + off] for h, c in corners])
-    fb = [b for b, _, _ in pl.foot_geom]
-    return hc, np.stack([pos[:, b] + off for b in fb]), np.stack([ang[:, b] for b in fb])
-
-
 def foot_loads(corners, fz, x_c, tol=CONTACT_TOL_M):
     """Vertical load (2, k) (N) and own centre of pressure x (2, k) (m) of each foot, from the whole support's F_z and
     x_c (k,) and the planned heel / toe corners (2, 2, k, 2): the feet with a corner within ``tol`` of the floor
@@ -188,16 +177,16 @@ def compensate(model, ref):
     docstring): returns (Reference, info); the joint angles and the cylinder lengths are ref's own arrays' values,
     the pelvis height (root_z) lowered. info: ``pelvis_drop_median_m``, ``pelvis_drop_max_m`` and ``sink_max_m``
     (the deepest corner pair, m)."""
-    from exo_mj import motion
+    from exo_mj import balance_analysis, motion
 
     pl = motion._Planar(model)
     t, q = ref.t, ref.qpos
     dt = float(t[1] - t[0])
     _, fz, moment = planned_ground_wrench(model, t, q)
-    weight = float(model.body_subtreemass[0] * -model.opt.gravity[2])
+    weight = balance_analysis.weight(model)
     fz = np.maximum(_smooth(fz, dt, WRENCH_SMOOTH_S), 0.0)
     x_c = _smooth(moment, dt, WRENCH_SMOOTH_S) / np.maximum(fz, 0.05 * weight)
-    corners, origin, _ = _feet_world(pl, model, q)
+    corners, origin = pl.feet_in_world(q)
     load, cop = foot_loads(corners, fz, x_c)
     depths, force = foot_corner_curve(model)
     sinks = sole_sinks(corners, load, cop, depths, force)

@@ -255,6 +255,16 @@ class _Planar:
         com = np.einsum("b,kbi->ki", self.mass, pos + _rot(ang, self.ipos)) / self.mass.sum()
         return out, com
 
+    def feet_in_world(self, q):
+        """World (x, z) of each foot's heel and toe corners (2 feet, 2 [heel, toe], k, 2) and of its body origin (the
+        ankle hinge; 2, k, 2) for qpos batch q (k, nq), the root's x and z included (m)."""
+        m = self.model
+        off = np.stack([q[:, _joint_adr(m, "root_x")], q[:, _joint_adr(m, "root_z")]], axis=1) + self.pos[self.pelvis]
+        _, pos = self.frames(q)
+        corners, _ = self.feet(q)
+        return (np.array([[heel + off, toe + off] for heel, toe in corners]),
+                np.stack([pos[:, b] + off for b, _, _ in self.foot_geom]))
+
 
 def _rot(theta, v):
     """Rotate planar vectors v (..., 2) = (x, z) by theta about +y (x' = x c + z s, z' = -x s + z c)."""
@@ -492,7 +502,7 @@ def walk_gait(model, motion, dt, duration):
                                         heel_off=motion.heel_off, export=motion.walk_export)
     ref = walk(model, dt, duration, stride_time=motion.stride_time, arm_swing=motion.arm_swing, solution=solution,
                start_ramp=motion.start_ramp, start_phase=motion.start_phase)
-    if motion.floor_compliance:  # the feet sink and tilt on MuJoCo's soft floor under the planned loads
+    if motion.floor_compliance:  # the pelvis path lowered by the soles' sink on MuJoCo's soft floor
         from exo_mj import floor_compliance
 
         ref = floor_compliance.compensate(model, ref)[0]
