@@ -143,6 +143,57 @@ def _pose_jacobians(model, ref, every=8, eps=1e-6):
     return np.stack([np.interp(np.arange(nt), idx, flat[:, i]) for i in range(18)], axis=1).reshape(nt, 2, 3, 3)
 
 
+def reference_geometry(model, ref):
+    """(arms (nt, 10) m/rad, com x (nt,) m, feet x (nt, 2) m, stance shares (nt, 2)) along the reference, through
+    the solve cache (they depend on the model and the reference alone)."""
+    from exo_mj import solve_cache
+
+    return solve_cache.reference_arrays(
+        "balance-geometry", model, ref, lambda: (*_reference_geometry(model, ref), _stance_shares(model, ref)),
+        __file__)
+
+
+def pose_inverses(model, ref):
+    """(nt, 2, 3, 3) damped inverses of the legs' pose Jacobians along the reference (:func:`_pose_jacobians`),
+    through the solve cache."""
+    from exo_mj import solve_cache
+
+    return solve_cache.reference_arrays("balance-pose", model, ref, lambda: (_pose_jacobians(model, ref),),
+                                        __file__)[0]
+
+
+def _since_touchdown(command, on):
+    """command (nt, 2) less its value at the first sample of each run of ``on`` (nt,) (bool), 0 where not on."""
+    out = np.zeros_like(command)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        out[a:b] = command[a:b] - command[a]
+    return out
+
+
+def pelvis_command_lengths(model, ref, command):
+    """(nt, 10) cylinder length changes (m) that move the pelvis by ``command`` (nt, 2) (x, z; m) in the world: each
+    leg on the floor moves the pelvis relative to its foot by v_i J_i^+ (c_i, 0) on hip, knee and ankle, as the
+    pelvis-path strategy does (v_i = min(2 w_i, 1); the module docstring), mapped through the reference's moment arms,
+    c_i the command's change since that foot touched down: the swing leg is left as planned, so a foot lands where
+    the moved pelvis carries it, and the legs of a double support then agree (with the whole command each, the
+    leading leg would push the pelvis on by the command at its landing, which the trailing one does not). The
+    damping of J^+ moves the pelvis a little in the other axis too: 20 mm back over the stance leg raise it by
+    2.2 mm; solving for it exactly needs 2.3 times the knee motion (a nearly straight leg) and made the learning
+    diverge (docs/balance.md)."""
+    arms, _, _, share = reference_geometry(model, ref)
+    pose_inv = pose_inverses(model, ref)
+    cyl = {name: i for i, name in enumerate(C.CYLINDERS)}
+    out = np.zeros((len(ref.t), len(C.CYLINDERS)))
+    for s, side in enumerate(C.SIDES):
+        wp = np.minimum(2.0 * share[:, s], 1.0)
+        leg = _since_touchdown(np.asarray(command, float), share[:, s] > 0.0)
+        for j, jt in enumerate(("hip", "knee", "ankle")):
+            c = cyl[f"{side}_{jt}_cyl"]
+            out[:, c] = arms[:, c] * wp * (pose_inv[:, s, j, 0] * leg[:, 0] + pose_inv[:, s, j, 1] * leg[:, 1])
+    return out
+
+
 def make_feedback(model, ref, gains, max_angle, length_range):
     """The :class:`ReferenceFeedback` for reference ``ref`` (motion.Reference on the body grid).
 
@@ -151,15 +202,11 @@ def make_feedback(model, ref, gains, max_angle, length_range):
             the pelvis-path gains K_s, D_s, I_s are 0 when left out). max_angle: limit of each correction (rad).
         length_range: (10, 2) cylinder length range (m); the corrected lengths stay 1 mm inside.
     """
-    from exo_mj import solve_cache  # they depend on the model and the reference alone: computed once (~5 s)
-
-    arms, com_ref, foot_ref, share = solve_cache.reference_arrays(
-        "balance-geometry", model, ref, lambda: (*_reference_geometry(model, ref), _stance_shares(model, ref)),
-        __file__)
+    # they depend on the model and the reference alone: computed once (~5 s) and cached
+    arms, com_ref, foot_ref, share = reference_geometry(model, ref)
     gains = tuple(gains) + (0.0,) * (7 - len(gains))
     if gains[4] or gains[5] or gains[6]:
-        (pose_inv,) = solve_cache.reference_arrays("balance-pose", model, ref,
-                                                   lambda: (_pose_jacobians(model, ref),), __file__)
+        pose_inv = pose_inverses(model, ref)
     else:  # the pelvis-path strategy off: no Jacobians needed (the kernel reads none)
         pose_inv = np.zeros((len(ref.t), 2, 3, 3))
     cyl = {name: i for i, name in enumerate(C.CYLINDERS)}

@@ -9,7 +9,7 @@ floor (docs/balance.md, "The default walk's spring force, split"), the body with
 anchor follows the planned pelvis path, read that sink as 34 N of mean force.
 
 :func:`compensate` gives the plan's pelvis path on that floor, a named reduced level of the foot-floor contact
-(static corner springs: no creep, no dynamics of the sink):
+(static corner springs under a body that moves as one mass on them: no creep, no leg compliance):
 
 1. the planned ground wrench: ``mj_inverse`` of the reference with the constraints off (the root's generalised
    force is what the floor must supply), smoothed over ``WRENCH_SMOOTH_S`` (the reference's pelvis height has kinks
@@ -19,8 +19,17 @@ anchor follows the planned pelvis path, read that sink as 34 N of mean force.
    lever rule between the trailing foot's front and the leading foot's rear contact point (:func:`foot_loads`);
 3. each loaded foot's heel and toe corner pairs carry its load by the lever rule about its own centre of pressure,
    each pair sinking to the depth where MuJoCo's rows carry it (:func:`corner_force_curve`, :func:`sole_sinks`);
-4. the pelvis is lowered by the load-weighted sink of the sole under each foot's ankle, smoothed over
-   ``SINK_SMOOTH_S``.
+4. the load-weighted sink of the sole under each foot's ankle, smoothed over ``SINK_SMOOTH_S``, is the static
+   sink s_st; the secant F / s_st is the floor's stiffness k under the body at that instant;
+5. the sink's dynamics (:func:`sink_dynamics`): the whole body as one mass M on that spring and the rows' damping
+   c = k (B / R) / (K imp / R) (2 timeconst dampratio^2 beyond solimp's width, 0.024 s on the default floor, whose
+   contacts mix the floor's 4 ms with the foot's default 20 ms timeconst), M s'' + c s' + k s = F_planned with the
+   planned wrench unsmoothed: the plan's heel strikes, velocity jumps of its rigid floor, become the impacts a body
+   on this floor goes through (about 40 ms) instead of jumps of the anchor's rate. At rest s = s_st. The pelvis is
+   lowered by s. Left out: MuJoCo's soft constraint also resists the sink's acceleration by 1 / R per row (a = aref -
+   R f; 27 kg per corner of the foot), and the legs' hydraulic compliance is in series; on the default walk's
+   heel strikes the body sinks about 2 mm deeper than this model and 2 mm less with the 1 / R mass added
+   (docs/balance.md, "The sink's dynamics").
 
 The joint angles, and so the cylinders' reference lengths, stay the plan's: only the pelvis path, the world
 spring's anchor, moves. Taking the flat stance foot's tilt (the two pairs' sinks differ by up to 4 mm over the
@@ -30,6 +39,7 @@ spring's anchor, moves. Taking the flat stance foot's tilt (the two pairs' sinks
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from exo_mj import body
 from exo_mj import constants as C
@@ -39,18 +49,21 @@ CONTACT_TOL_M = 0.5e-3
 #: Gaussian smoothing (s, standard deviation) of the planned ground wrench and of the sinks
 WRENCH_SMOOTH_S = 0.025
 SINK_SMOOTH_S = 0.01
+#: the depth (m) at which the rows' damping per stiffness is read: the walk's median sink (docs/balance.md)
+DAMPING_DEPTH_M = 3e-3
 #: the penetrations (m) at which the corner force is tabulated
 _DEPTHS = np.linspace(0.0, 0.012, 49)
 
 
-def corner_force_curve(model, geom, pose, depths=_DEPTHS):
+def corner_force_curve(model, geom, pose, depths=_DEPTHS, damping=False):
     """(depths (m), force (N)) of one corner of box ``geom`` (id) at rest on MuJoCo's floor: the normal force its
     contact's rows carry at zero acceleration and velocity, sum over the rows (pyramidal edges) of K imp |d| / R, read
     from MuJoCo's efc_KBIP and efc_R after ``pose(data, depth)`` has put the geom ``depth`` into the floor and
     ``mj_forward``; each contact of the geom gives one sample at its own depth. So the curve follows the model's
-    solref, solimp, impratio and masses."""
+    solref, solimp, impratio and masses. ``damping``: also return the rows' damping per corner, sum of B / R
+    (N s/m, the force per sink rate; (depths, force, damping))."""
     data = mujoco.MjData(model)
-    samples = [(0.0, 0.0)]
+    samples = [(0.0, 0.0, 0.0)]
     for depth in depths[1:]:
         pose(data, depth)
         data.qvel[:] = 0.0
@@ -61,14 +74,17 @@ def corner_force_curve(model, geom, pose, depths=_DEPTHS):
                 continue
             rows = slice(con.efc_address, con.efc_address + (2 * (con.dim - 1) if con.dim > 1 else 1))
             kbip, r = data.efc_KBIP[rows], data.efc_R[rows]
-            samples.append((-con.dist, float(np.sum(kbip[:, 0] * kbip[:, 2] * -con.dist / r))))
+            samples.append((-con.dist, float(np.sum(kbip[:, 0] * kbip[:, 2] * -con.dist / r)),
+                            float(np.sum(kbip[:, 1] / r))))
     if len(samples) == 1:
         raise ValueError(f"geom {geom} made no contact with the floor at depths up to {depths[-1]} m")
-    d, f = np.array(sorted(samples)).T
+    d, f, c = np.array(sorted(samples)).T
+    if damping:
+        return depths, np.interp(depths, d, f), np.interp(depths, d[1:], c[1:])
     return depths, np.interp(depths, d, f)
 
 
-def foot_corner_curve(model, foot=0):
+def foot_corner_curve(model, foot=0, damping=False):
     """:func:`corner_force_curve` of the sole of ``foot`` (0 left, 1 right): the ``standing`` keyframe lowered into
     the floor."""
     q0 = body.keyframe_qpos(model, "standing")
@@ -83,7 +99,7 @@ def foot_corner_curve(model, foot=0):
         d.qpos[:] = q0
         d.qpos[az] += -lowest - depth
 
-    return corner_force_curve(model, model.geom(name).id, pose)
+    return corner_force_curve(model, model.geom(name).id, pose, damping=damping)
 
 
 def planned_ground_wrench(model, t, qpos):
@@ -166,6 +182,26 @@ def sink_under(corners, sinks, x, tol=CONTACT_TOL_M):
     return np.where(on.all(axis=1), flat, np.where(on[:, 0], sinks[:, 0], np.where(on[:, 1], sinks[:, 1], 0.0)))
 
 
+@njit(cache=True)
+def sink_dynamics(dt, mass, stiffness, damping, force, s0):
+    """Sink s (k,) (m) of a mass (kg) on the floor's spring-damper, M s'' + c s' + k s = F, from rest at s0 (m):
+    stiffness k (k,) (N/m), damping c (k,) (N s/m) and force F (k,) (N) on a grid of step dt (s); the average-
+    acceleration (trapezoidal) Newmark scheme, unconditionally stable and exact for the impulse of F over a step."""
+    n = force.size
+    s = np.empty(n)
+    s[0] = s0
+    v = 0.0
+    a = (force[0] - stiffness[0] * s0) / mass
+    for i in range(1, n):
+        k, c = stiffness[i], damping[i]
+        a_new = (force[i] - c * (v + 0.5 * dt * a) - k * (s[i - 1] + dt * v + 0.25 * dt * dt * a)) / (
+            mass + 0.5 * dt * c + 0.25 * dt * dt * k)
+        s[i] = s[i - 1] + dt * v + 0.25 * dt * dt * (a + a_new)
+        v += 0.5 * dt * (a + a_new)
+        a = a_new
+    return s
+
+
 def _smooth(v, dt, sigma):
     from scipy.ndimage import gaussian_filter1d
 
@@ -182,16 +218,21 @@ def compensate(model, ref):
     pl = motion._Planar(model)
     t, q = ref.t, ref.qpos
     dt = float(t[1] - t[0])
-    _, fz, moment = planned_ground_wrench(model, t, q)
+    _, fz_planned, moment = planned_ground_wrench(model, t, q)
     weight = balance_analysis.weight(model)
-    fz = np.maximum(_smooth(fz, dt, WRENCH_SMOOTH_S), 0.0)
+    fz = np.maximum(_smooth(fz_planned, dt, WRENCH_SMOOTH_S), 0.0)
     x_c = _smooth(moment, dt, WRENCH_SMOOTH_S) / np.maximum(fz, 0.05 * weight)
     corners, origin = pl.feet_in_world(q)
     load, cop = foot_loads(corners, fz, x_c)
-    depths, force = foot_corner_curve(model)
+    depths, force, damping = foot_corner_curve(model, damping=True)
     sinks = sole_sinks(corners, load, cop, depths, force)
     share = load / np.maximum(fz, 1e-9)
-    drop = _smooth(np.einsum("fk,fk->k", share, sink_under(corners, sinks, origin[..., 0])), dt, SINK_SMOOTH_S)
+    static = _smooth(np.einsum("fk,fk->k", share, sink_under(corners, sinks, origin[..., 0])), dt, SINK_SMOOTH_S)
+    # the sink's dynamics: the whole body as one mass on the soles' rows, the stiffness the static secant F / s
+    # (the load split and the support as above), the damping the rows' B / R per K imp / R at DAMPING_DEPTH_M
+    stiffness = _smooth(fz / np.maximum(static, 1e-4), dt, SINK_SMOOTH_S)
+    ratio = np.interp(DAMPING_DEPTH_M, depths, damping) / (np.interp(DAMPING_DEPTH_M, depths, force) / DAMPING_DEPTH_M)
+    drop = sink_dynamics(dt, float(model.body_mass.sum()), stiffness, ratio * stiffness, fz_planned, static[0])
     q_new = q.copy()
     q_new[:, model.jnt_qposadr[model.joint("root_z").id]] -= drop
     info = {"pelvis_drop_median_m": float(np.median(drop)), "pelvis_drop_max_m": float(drop.max()),

@@ -120,8 +120,8 @@ class Motion(_Section):
                            "spline or as two pieces split at the heel strikes (piecewise; always with heel_off)",
                            choices=("periodic", "piecewise"))
     floor_compliance: bool = key(True, doc="walk: the planned pelvis path on MuJoCo's soft floor, lowered by the "
-                                 "static sink of the soles under the planned ground wrench (2-4 mm; the joints' "
-                                 "references unchanged; exo_mj.floor_compliance, docs/balance.md); false: the plan's "
+                                 "sink of the soles under the planned ground wrench (2-4 mm at rest, the impacts "
+                                 "through the floor's spring-damper; the joints' references unchanged; exo_mj.floor_compliance, docs/balance.md); false: the plan's "
                                  "rigid floor (before session 12)")
     leg_load_amplitude: tuple = key([1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
                                     "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False)
@@ -227,6 +227,9 @@ class Balance(_Section):
     pelvis_path_integral_gain: float = key(0.0, "1/s", 0.0, 100.0, "pelvis-path strategy: per unit of the position "
                                            "error's time integral", lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
+    learned_path: str = key("", doc="walk: a learned pelvis command (.npz of python -m exo_mj.path_learning, "
+                            "relative to the repository root) added to the joint references; \"\" = none "
+                            "(docs/balance.md#the-learned-pelvis-command)")
 
     @property
     def feedback_gains(self):

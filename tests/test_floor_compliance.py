@@ -149,3 +149,45 @@ def test_compensated_reference_lowers_the_pelvis_only(model):
         expected.append(r_h + (xa - xh) / (xt - xh) * (r_t - r_h))
     np.testing.assert_allclose(q[:, az] - new.qpos[:, az], np.mean(expected), rtol=1e-6)
     assert info["pelvis_drop_max_m"] == pytest.approx(np.mean(expected), rel=1e-6)
+
+
+def test_sink_dynamics_against_the_damped_oscillator():
+    """The sink's recursion (exo_mj.floor_compliance.sink_dynamics) for constant coefficients: a step of force on a
+    mass at rest follows the analytic step response of the damped oscillator (the walk's numbers: 207 kg on a flat
+    foot's 0.8 MN/m, damping ratio 0.4; within 0.2 % of the static sink at the walk's 0.5 ms step, the scheme's
+    O((w dt)^2) phase error), and settles on F / k; an impulse J in one step sets the rate J / M."""
+    mass, k, c, dt = 207.0, 8e5, 0.4 * 2 * np.sqrt(8e5 * 207.0), 5e-4
+    t = np.arange(2000) * dt
+    f = np.full(t.size, 1000.0)
+    f[0] = 0.0
+    s = fc.sink_dynamics(dt, mass, np.full(t.size, k), np.full(t.size, c), f, 0.0)
+    wn = np.sqrt(k / mass)
+    zeta = c / (2 * np.sqrt(k * mass))
+    wd = wn * np.sqrt(1 - zeta**2)
+    # the force steps between samples 0 and 1 (trapezoidal: half of it over the first step)
+    tau = np.maximum(t - 0.5 * dt, 0.0)
+    exact = 1000.0 / k * (1 - np.exp(-zeta * wn * tau) * (np.cos(wd * tau) + zeta * wn / wd * np.sin(wd * tau)))
+    np.testing.assert_allclose(s, exact, atol=2e-3 * 1000.0 / k)
+    assert s[-1] == pytest.approx(1000.0 / k, rel=1e-9)
+    impulse = np.zeros(40)
+    impulse[1] = 50.0 / dt  # the trapezoid gives sample 1 half of each of its two steps: 50 N s in all
+    s = fc.sink_dynamics(dt, mass, np.zeros(40), np.zeros(40), impulse, 0.0)
+    np.testing.assert_allclose(np.diff(s[2:]) / dt, 50.0 / mass, rtol=1e-12)
+
+
+def test_corner_damping_is_mujocos_impedance(model):
+    """The rows' damping per stiffness at a depth beyond solimp's width, c / k = (B / R) / (K imp / R), is MuJoCo's
+    b / (k d(r)) with b = 2 / (d_max timeconst), k = 1 / (d_max^2 timeconst^2 dampratio^2) and d(r) = d_max there
+    (MuJoCo's documentation, "Solver parameters"): 2 timeconst dampratio^2, with the contact's own (mixed) solref."""
+    depths, force, damping = fc.foot_corner_curve(model, damping=True)
+    q0 = body.keyframe_qpos(model, "standing")
+    data = mujoco.MjData(model)
+    data.qpos[:] = q0
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] -= 0.005
+    mujoco.mj_forward(model, data)
+    sole = model.geom(body.FOOT_GEOMS[0]).id
+    con = next(data.contact[i] for i in range(data.ncon) if sole in (data.contact[i].geom1, data.contact[i].geom2))
+    timeconst, dampratio = con.solref
+    i = np.searchsorted(depths, fc.DAMPING_DEPTH_M)
+    assert depths[i] > 1.5e-3  # beyond the width, where d(r) = d_max
+    np.testing.assert_allclose(damping[i] / (force[i] / depths[i]), 2 * timeconst * dampratio**2, rtol=1e-9)
