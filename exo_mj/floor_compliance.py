@@ -39,7 +39,6 @@ spring's anchor, moves. Taking the flat stance foot's tilt (the two pairs' sinks
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from exo_mj import body
 from exo_mj import constants as C
@@ -182,16 +181,17 @@ def sink_under(corners, sinks, x, tol=CONTACT_TOL_M):
     return np.where(on.all(axis=1), flat, np.where(on[:, 0], sinks[:, 0], np.where(on[:, 1], sinks[:, 1], 0.0)))
 
 
-@njit(cache=True)
 def sink_dynamics(dt, mass, stiffness, damping, force, s0):
     """Sink s (k,) (m) of a mass (kg) on the floor's spring-damper, M s'' + c s' + k s = F, from rest at s0 (m):
     stiffness k (k,) (N/m), damping c (k,) (N s/m) and force F (k,) (N) on a grid of step dt (s); the average-
-    acceleration (trapezoidal) Newmark scheme, unconditionally stable and exact for the impulse of F over a step."""
+    acceleration (trapezoidal) Newmark scheme, unconditionally stable and exact for the impulse of F over a step.
+    (A Python loop, once per reference: 15000 samples in ~0.05 s; the reference is cached.)"""
     n = force.size
     s = np.empty(n)
     s[0] = s0
     v = 0.0
     a = (force[0] - stiffness[0] * s0) / mass
+    stiffness, damping, force = (np.asarray(x, float).tolist() for x in (stiffness, damping, force))
     for i in range(1, n):
         k, c = stiffness[i], damping[i]
         a_new = (force[i] - c * (v + 0.5 * dt * a) - k * (s[i - 1] + dt * v + 0.25 * dt * dt * a)) / (

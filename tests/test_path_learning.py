@@ -1,4 +1,4 @@
-"""The learned pelvis command (exo_mj/path_learning.py): the learning law against its closed form on a plant that
+"""The learned pelvis command (exo_mj/learned_path.py): the learning law against its closed form on a plant that
 moves the pelvis by the command, the leg map against forward kinematics, the file's checks, and the shipped command
 against the default walk's plan."""
 import dataclasses
@@ -10,7 +10,7 @@ import pytest
 from exo_mj import balance_feedback as bf
 from exo_mj import body, motion
 from exo_mj import constants as C
-from exo_mj import path_learning as pl
+from exo_mj import learned_path as pl
 from exo_mj import scenario as scn
 from exo_mj.errors import InputError
 

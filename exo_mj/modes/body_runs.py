@@ -53,9 +53,9 @@ def build_body_simulation(sc, stepping="auto"):
         sim.reference_feedback = balance_feedback.make_feedback(model, ref, sc.balance.feedback_gains,
                                                                 sc.balance.max_correction,
                                                                 body.cylinder_length_range(model))
-    if sc.balance.learned_path:  # the learned pelvis command on the joint references (exo_mj.path_learning)
-        from exo_mj import path_learning
-        path_learning.apply(sim, model, ref, path_learning.load(sc.balance.learned_path, sc, ref),
+    if sc.balance.learned_path:  # the learned pelvis command on the joint references (exo_mj.learned_path)
+        from exo_mj import learned_path
+        learned_path.apply(sim, model, ref, learned_path.load(sc.balance.learned_path, sc, ref),
                             body.cylinder_length_range(model))
     return model, ref, sim
 
