@@ -1,6 +1,6 @@
-"""The walk's learned pelvis command, iterative learning control of its pelvis path: a feedforward on the joint references, learned from the
-world spring's pull, so that the body follows its planned path on MuJoCo's floor (issue 14; docs/balance.md,
-"The learned pelvis command").
+"""The walk's learned pelvis command: a feedforward on the joint references, learned by iterative learning control
+from the world spring's pull, so that the body follows its planned path on MuJoCo's floor (issue 14;
+docs/balance.md, "The learned pelvis command").
 
 The walk's plan (exo_mj.balance) is dynamically consistent on a rigid floor, and its pelvis path is moved onto the
 compliant one (exo_mj.floor_compliance); the closed-loop body still departs from it by millimetres once per step
@@ -15,15 +15,16 @@ u (x, m) over the run's time from it:
 F_x the spring's horizontal force of run j, k_x its stiffness (so F_x / k_x is the departure plus the damper's
 share), Q a zero-phase low-pass (second-order Butterworth at ``CUTOFF_HZ`` run forward and backward, the standard
 robustness filter of the method), faded in over ``FADE_IN_S`` from the start posture. The command moves the pelvis
-relative to the feet on the floor through the pelvis-path strategy's leg inverse (exo_mj.balance_feedback
-.pelvis_command_lengths) and enters the cylinders' reference lengths (their rate as well, so the servos' rate
-feedforward carries it). Only x is learned: the vertical one through the nearly straight legs diverged within 3
-iterations (docs/balance.md), and the vertical path is the floor model's.
+relative to the feet on the floor through the pelvis-path strategy's leg inverse, each leg by the command's change
+since its foot touched down (exo_mj.balance_feedback.pelvis_command_lengths), and enters the cylinders' reference
+lengths (their rate as well, so the servos' rate feedforward carries it). Only x is learned: z and the pitch through
+the legs diverged within 2-4 runs (docs/balance.md), and the vertical path is the floor model's.
 
-``python -m exo_mj.path_learning scenarios/walk.toml --out models/learned/walk.npz`` learns it (exo_mj/path_learning.py,
-about 15 s a run); ``[balance] learned_path`` applies one in a run, spring on or off (this module). The file holds the command on the
-reference's time grid (``t``, ``pelvis_x``), the planned pelvis path it was learned on (``plan_x``, ``plan_z``), the
-motion settings it is valid for and each iteration's spring force (``history``).
+``python -m exo_mj.path_learning scenarios/walk.toml --out models/learned/walk.npz`` learns it
+(exo_mj/path_learning.py, about 15 s a run); ``[balance] learned_path`` applies one in a run, spring on or off (this
+module). The file holds the command on the reference's time grid (``t``, ``pelvis_x``), the planned pelvis path it
+was learned on (``plan_x``, ``plan_z``), the motion settings it is valid for and each run's spring force
+(``history``).
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from exo_mj.errors import InputError
 #: the world spring the command is learned under: issue 14's comparison settings ((x, z, pitch) stiffness N/m, N/m,
 #: N m/rad; damping N s/m, N s/m, N m s/rad), the former wearer's balance spring of the walk
 LEARNING_SPRING = ((1e4, 1e4, 2e3), (1e3, 1e3, 2e2))
-GAIN = 0.6  # learning gain per iteration (of the departure; 0.6 gives the best run within 4-6 iterations, not tuned further)
-CUTOFF_HZ = 3.0  # Q filter's cut-off (Hz): 2 Hz stops x at 1.8 %, 5.5 Hz lets z grow from 0.6 to 1.5 % (docs/balance.md)
+GAIN = 0.6  # learning gain per run (of the departure; the best run within 4-6 runs, not tuned further)
+CUTOFF_HZ = 3.0  # Q filter's cut-off (Hz): 2 Hz stops x at 1.8 %, 5.5 Hz lets z grow to 1.5 % (docs/balance.md)
 FADE_IN_S = 0.2  # s, smoothstep from the start posture (the posture is solved for the plan's lengths)
 ITERATIONS = 6  # the spring's RMS is least after 6 (2.07 %); it creeps up after as the vertical part grows
 #: the motion settings a command is learned for (its timing along the gait)

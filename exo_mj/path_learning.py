@@ -56,8 +56,8 @@ def learn(scenario_path, out, iterations=lp.ITERATIONS, overrides=(), report=pri
                             "x_rms": float(np.sqrt(np.mean(fx**2)) / weight),
                             "z_rms": float(np.sqrt(np.mean(fz**2)) / weight)})
             h = history[-1]
-            report(f"run {j}/{iterations}: world spring {100 * h['rms']:.2f} % of the weight RMS (x {100 * h['x_rms']:.2f}"
-                   f" %, z {100 * h['z_rms']:.2f} %), peak {100 * h['peak']:.1f} %")
+            report(f"run {j}/{iterations}: world spring {100 * h['rms']:.2f} % of the weight RMS "
+                   f"(x {100 * h['x_rms']:.2f} %, z {100 * h['z_rms']:.2f} %), peak {100 * h['peak']:.1f} %")
             if j < iterations:
                 command = lp.update(command, ref.t, np.interp(ref.t, run.time, fx), lp.LEARNING_SPRING[0][0])
     lp.save(out, ref.t, command, ref, model, base, history)

@@ -108,8 +108,9 @@ class Motion(_Section):
                             lo_open=False)
     walk_plan: str = key("kinematic", doc="walk: pelvis pitch and ankles from the kinematic fit (motion.solve_walk) "
                          "or the dynamically consistent plan (zmp: exact contact closure, multibody ZMP inside the "
-                         "support; exo_mj.balance) or the preview plan (preview: centre of mass by ZMP preview control on the cart-table, "
-                         "legs by inverse kinematics; exo_mj.walk_preview)", choices=("kinematic", "zmp", "preview"))
+                         "support; exo_mj.balance) or the preview plan (preview: centre of mass by ZMP preview "
+                         "control on the cart-table, legs by inverse kinematics; exo_mj.walk_preview)",
+                         choices=("kinematic", "zmp", "preview"))
     start_phase: float = key(0.0, "-", 0.0, 1.0, "walk: gait phase of the left leg at the start (0: left heel "
                              "strike; 0.3: left mid-stance, the right foot in the air)", lo_open=False)
     heel_off: float = key(0.0, "rad", 0.0, 0.4, "walk (zmp plan): the stance heel's pitch asked at the opposite "
@@ -121,8 +122,9 @@ class Motion(_Section):
                            choices=("periodic", "piecewise"))
     floor_compliance: bool = key(True, doc="walk: the planned pelvis path on MuJoCo's soft floor, lowered by the "
                                  "sink of the soles under the planned ground wrench (2-4 mm at rest, the impacts "
-                                 "through the floor's spring-damper; the joints' references unchanged; exo_mj.floor_compliance, docs/balance.md); false: the plan's "
-                                 "rigid floor (before session 12)")
+                                 "through the floor's spring-damper; the joints' references unchanged; "
+                                 "exo_mj.floor_compliance, docs/balance.md); false: the plan's rigid floor (before "
+                                 "session 12)")
     leg_load_amplitude: tuple = key([1500.0, 1000.0, 1200.0], "N", 0.0, 1e5,
                                     "paper_walk: sine-law load amplitude hip, knee, shin (paper)", lo_open=False)
     arm_load_amplitude: tuple = key([1000.0, 1000.0], "N", 0.0, 1e5,
