@@ -112,7 +112,8 @@ def _reference_geometry(model, ref, every=8):
 def _pose_jacobians(model, ref, every=8, eps=1e-6):
     """(nt, 2, 3, 3) damped inverse J^+ of each leg's pose Jacobian along the reference (module docstring): rows
     (hip, knee, ankle) of leg [left, right], columns pelvis (x, z, pitch) relative to the foot held fixed (world
-    axes); rad per m, m, rad. On every ``every``-th sample, interpolated."""
+    axes); rad per m, m, rad; and (nt, 2, 3, 3) J J^+, the pose change a pose command gets through J^+ (the identity
+    but for the damping). On every ``every``-th sample, interpolated."""
     d = mujoco.MjData(model)
     nt = len(ref.t)
     idx = np.unique(np.append(np.arange(0, nt, every), nt - 1))
@@ -128,6 +129,7 @@ def _pose_jacobians(model, ref, every=8, eps=1e-6):
                          q[root[2]] - np.arctan2(R[0, 2], R[0, 0])])
 
     out = np.empty((len(idx), 2, 3, 3))
+    realised = np.empty((len(idx), 2, 3, 3))
     for n, k in enumerate(idx):
         q0 = ref.qpos[k]
         for s, side in enumerate(C.SIDES):
@@ -139,8 +141,13 @@ def _pose_jacobians(model, ref, every=8, eps=1e-6):
                 J[:, c] = (rel(q, feet[s]) - r0) / eps
             # the joint change that moves the pelvis by dp with the foot held: (J^T J + l^2 I)^-1 J^T dp
             out[n, s] = np.linalg.solve(J.T @ J + DAMP_POSE**2 * np.eye(3), J.T)
-    flat = out.reshape(len(idx), 18)
-    return np.stack([np.interp(np.arange(nt), idx, flat[:, i]) for i in range(18)], axis=1).reshape(nt, 2, 3, 3)
+            realised[n, s] = J @ out[n, s]
+
+    def along(a):
+        flat = a.reshape(len(idx), 18)
+        return np.stack([np.interp(np.arange(nt), idx, flat[:, i]) for i in range(18)], axis=1).reshape(nt, 2, 3, 3)
+
+    return along(out), along(realised)
 
 
 def reference_geometry(model, ref):
@@ -154,12 +161,11 @@ def reference_geometry(model, ref):
 
 
 def pose_inverses(model, ref):
-    """(nt, 2, 3, 3) damped inverses of the legs' pose Jacobians along the reference (:func:`_pose_jacobians`),
+    """(J^+, J J^+), each (nt, 2, 3, 3), of the legs' pose Jacobians along the reference (:func:`_pose_jacobians`),
     through the solve cache."""
     from exo_mj import solve_cache
 
-    return solve_cache.reference_arrays("balance-pose", model, ref, lambda: (_pose_jacobians(model, ref),),
-                                        __file__)[0]
+    return solve_cache.reference_arrays("balance-pose", model, ref, lambda: _pose_jacobians(model, ref), __file__)
 
 
 def _since_touchdown(command, on):
@@ -174,20 +180,21 @@ def _since_touchdown(command, on):
 def pelvis_command_lengths(model, ref, command):
     """(nt, 10) cylinder length changes (m) that move the pelvis by ``command`` (nt, 2) (x, z; m) in the world: each
     leg on the floor moves the pelvis relative to its foot by v_i J_i^+ (c_i, 0) on hip, knee and ankle, as the
-    pelvis-path strategy does (v_i = min(2 w_i, 1); the module docstring), mapped through the reference's moment arms,
-    c_i the command's change since that foot touched down: the swing leg is left as planned, so a foot lands where
-    the moved pelvis carries it, and the legs of a double support then agree (with the whole command each, the
-    leading leg would push the pelvis on by the command at its landing, which the trailing one does not). The
-    damping of J^+ moves the pelvis a little in the other axis too: 20 mm back over the stance leg raise it by
-    2.2 mm; solving for it exactly needs 2.3 times the knee motion (a nearly straight leg) and made the learning
-    diverge (docs/balance.md)."""
+    pelvis-path strategy does (v_i = min(2 w_i, 1); the module docstring), mapped through the reference's moment arms.
+    c_i is the command's change since that foot touched down (the swing leg is left as planned, so a foot lands where
+    the moved pelvis carries it, and the legs of a double support then agree; with the whole command on each, the
+    leading leg would push the pelvis on by the command at its landing), its z part chosen so that J J^+ (c_i, 0)
+    has the commanded z: the damping of J^+ alone would raise a pelvis moved 20 mm back over the stance leg by
+    2.2 mm. x keeps J J^+'s own gain (solving for it as well made the learning diverge, docs/balance.md)."""
     arms, _, _, share = reference_geometry(model, ref)
-    pose_inv = pose_inverses(model, ref)
+    pose_inv, realised = pose_inverses(model, ref)
     cyl = {name: i for i, name in enumerate(C.CYLINDERS)}
     out = np.zeros((len(ref.t), len(C.CYLINDERS)))
     for s, side in enumerate(C.SIDES):
         wp = np.minimum(2.0 * share[:, s], 1.0)
         leg = _since_touchdown(np.asarray(command, float), share[:, s] > 0.0)
+        r = realised[:, s]
+        leg[:, 1] = (leg[:, 1] - r[:, 1, 0] * leg[:, 0]) / r[:, 1, 1]
         for j, jt in enumerate(("hip", "knee", "ankle")):
             c = cyl[f"{side}_{jt}_cyl"]
             out[:, c] = arms[:, c] * wp * (pose_inv[:, s, j, 0] * leg[:, 0] + pose_inv[:, s, j, 1] * leg[:, 1])
@@ -206,7 +213,7 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     arms, com_ref, foot_ref, share = reference_geometry(model, ref)
     gains = tuple(gains) + (0.0,) * (7 - len(gains))
     if gains[4] or gains[5] or gains[6]:
-        pose_inv = pose_inverses(model, ref)
+        pose_inv = pose_inverses(model, ref)[0]
     else:  # the pelvis-path strategy off: no Jacobians needed (the kernel reads none)
         pose_inv = np.zeros((len(ref.t), 2, 3, 3))
     cyl = {name: i for i, name in enumerate(C.CYLINDERS)}
