@@ -17,8 +17,9 @@ share), Q a zero-phase low-pass (second-order Butterworth at ``CUTOFF_HZ`` run f
 robustness filter of the method), faded in over ``FADE_IN_S`` from the start posture. The command moves the pelvis
 relative to the feet on the floor through the pelvis-path strategy's leg inverse, each leg by the command's change
 since its foot touched down (exo_mj.balance_feedback.pelvis_command_lengths), and enters the cylinders' reference
-lengths (their rate as well, so the servos' rate feedforward carries it). Only x is learned: z and the pitch through
-the legs diverged within 2-4 runs (docs/balance.md), and the vertical path is the floor model's.
+lengths (their rate as well, so the servos' rate feedforward carries it). Only x is learned: z through the legs
+diverged at gains of 0.5-0.6 and gained 0.06 points at 0.2, the pitch diverged (docs/balance.md), and the vertical
+path is the floor model's.
 
 ``python -m exo_mj.path_learning scenarios/walk.toml --out models/learned/walk.npz`` learns it
 (exo_mj/path_learning.py, about 15 s a run); ``[balance] learned_path`` applies one in a run, spring on or off (this

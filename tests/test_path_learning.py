@@ -55,8 +55,8 @@ def model():
 def test_leg_map_moves_the_pelvis_forward_against_both_feet(model):
     """Standing, both feet on the floor: a command ramped to 5 mm forward turns each leg's hip, knee and ankle (the
     length changes over the reference's moment arms) so that, by forward kinematics, the pelvis is 5 mm further
-    forward of each foot to within 3 % (the map is linear and damped, DAMP_POSE) and moves by under 0.5 mm in z; the
-    arms are not touched."""
+    forward of each foot to within 3 % (J J^+'s own gain in x: the map is damped, DAMP_POSE) and moves by under
+    0.05 mm in z (the z part set for J J^+ to give none, to first order: 18 um here); the arms are not touched."""
     t = np.arange(200) * 5e-4
     q = np.tile(body.keyframe_qpos(model, "standing"), (len(t), 1))
     ref = motion.Reference(t, q, body.joint_reference_to_lengths(model, q), "standing")
@@ -81,7 +81,7 @@ def test_leg_map_moves_the_pelvis_forward_against_both_feet(model):
             rel.append(np.array([qq[root[0]] - data.xpos[foot, 0], qq[root[1]] - data.xpos[foot, 2]]))
         moved = rel[1] - rel[0]
         assert moved[0] == pytest.approx(0.005, rel=0.03), side
-        assert abs(moved[1]) < 5e-4, side
+        assert abs(moved[1]) < 5e-5, side
 
 
 def _walk(overrides=()):
