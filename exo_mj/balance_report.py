@@ -29,8 +29,10 @@ WINTER_PEAKS = (
 )
 BINS = 50
 #: spring_split's heel strikes: from STRIKE_WINDOW_S[0] before to STRIKE_WINDOW_S[1] after every sample where the
-#: spring's force exceeds STRIKE_FRACTION of the weight (the walk's peaks: docs/balance.md#where-the-spring-pulls)
-STRIKE_FRACTION = 0.15
+#: spring's force exceeds STRIKE_FRACTION of the weight: issue 14's peak target (the walk's samples over it are its
+#: heel strikes, docs/balance.md#the-learned-pelvis-command-session-13; 0.15 until session 13, which no sample of
+#: the walk reaches any more)
+STRIKE_FRACTION = 0.06
 STRIKE_WINDOW_S = (0.01, 0.04)
 
 
@@ -264,7 +266,8 @@ def main(argv=None):
         p = spring_split(run)
         print(f"world spring force, % of the weight (RMS): {100 * p['rms']:.2f}; x {100 * p['rms_x']:.2f} (stiffness "
               f"{100 * p['x_stiffness']:.2f}, damper {100 * p['x_damper']:.2f}), z {100 * p['rms_z']:.2f} (its mean "
-              f"{100 * p['z_mean']:.2f}); heel strikes {100 * p['strike_share_of_mean_square']:.0f} % of the mean "
+              f"{100 * p['z_mean']:.2f}); heel strikes (over {100 * STRIKE_FRACTION:.0f} %) "
+              f"{100 * p['strike_share_of_mean_square']:.0f} % of the mean "
               f"square in {100 * p['strike_time_share']:.1f} % of the time, outside them "
               f"{100 * p['rms_outside_strikes']:.2f}; recomposition residual {100 * p['residual']:.2f}")
         print(f"lower sole below the floor: median {-1e3 * p['sole_median_m']:.2f} mm "
