@@ -114,3 +114,29 @@ def test_shipped_command_was_learned_on_the_default_plan():
         assert z["plan_x"].shape == ref.t.shape, "learned on another grid: learn it again (docstring)"
         np.testing.assert_allclose(z["plan_x"], ref.qpos[:, root[0]], atol=1e-9, err_msg="learn it again")
         np.testing.assert_allclose(z["plan_z"], ref.qpos[:, root[1]], atol=1e-9, err_msg="learn it again")
+
+
+def test_one_learning_step_takes_out_most_of_the_walks_horizontal_pull(tmp_path):
+    """The learning loop end to end on the default walk (spring on, two runs): the first update leaves the spring's
+    x force at under 0.8 of the plan's (a gain of 0.6 on the departure leaves about 0.4 of its part below the filter's
+    cut-off; 0.64 measured), and the file records both runs and loads for the walk."""
+    from exo_mj import path_learning
+
+    out = tmp_path / "command.npz"
+    history = path_learning.learn(scn.REPO_ROOT / "scenarios" / "walk.toml", out, iterations=1, report=lambda s: None)
+    assert len(history) == 2
+    assert history[1]["x_rms"] < 0.8 * history[0]["x_rms"]
+    with np.load(out) as z:
+        import json
+
+        meta = json.loads(str(z["meta"]))
+    assert meta["history"] == history and meta["motion"]["stride_time"] == 1.8
+
+
+def test_learning_a_standup_is_refused_with_one_line(tmp_path, capsys):
+    from exo_mj import path_learning
+
+    code = path_learning.main([str(scn.REPO_ROOT / "scenarios" / "standup.toml"), "--out", str(tmp_path / "x.npz")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: ") and err.count("\n") == 1 and "mode" in err
+    assert not (tmp_path / "x.npz").exists()
