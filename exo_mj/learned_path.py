@@ -71,6 +71,8 @@ def load(path, sc, ref):
     InputError where the file is missing or unreadable or was learned for other motion settings."""
     from exo_mj import scenario as scn
 
+    if sc.mode != "walk":
+        raise InputError(sc.source, "balance.learned_path", f"learned for the walk; this scenario is {sc.mode!r}")
     p = scn.resolve_path(path)
     if not p.is_file():
         raise InputError(sc.source, "balance.learned_path", f"file not found: {p}")
@@ -80,8 +82,6 @@ def load(path, sc, ref):
             meta = json.loads(str(z["meta"]))
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(sc.source, "balance.learned_path", f"not a learned pelvis command ({exc})") from None
-    if sc.mode != "walk":
-        raise InputError(sc.source, "balance.learned_path", f"learned for the walk; this scenario is {sc.mode!r}")
     for key in MOTION_KEYS:
         want, have = meta["motion"][key], getattr(sc.motion, key)
         if want != have:

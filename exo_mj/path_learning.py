@@ -53,7 +53,7 @@ def learn(scenario_path, out, iterations=lp.ITERATIONS, overrides=(), report=pri
     the first and write it to ``out`` (the command that gave the last run), and ``figure_path`` (PNG; None: none).
     ``report(line)`` gets one line per run.
     Returns the history: per run, the spring's force RMS and peak (fractions of the weight) and its x and z RMS."""
-    from exo_mj import body, motion, runio, runner
+    from exo_mj import body, motion, runio, runner, solve_cache
     from exo_mj import scenario as scn
 
     none = ['balance.learned_path=""']  # the scenario's own command, if any, is not learned on
@@ -62,7 +62,8 @@ def learn(scenario_path, out, iterations=lp.ITERATIONS, overrides=(), report=pri
         raise InputError(scenario_path, "mode", f"the pelvis command is learned for the walk, not {base.mode!r}")
     model = body.load_run_model(scn.resolve_path(base.body.model), base.body)
     dt = base.sim.body_timestep
-    ref = motion.GAITS["walk"](model, base.motion, dt, base.duration + dt)
+    # the runs' own reference (what build_body_simulation reads), through the same cache
+    ref = solve_cache.reference(model, base.mode, base.motion, dt, base.duration + dt, motion.GAITS[base.mode])
     command = np.zeros(len(ref.t))
     history = []
     with tempfile.TemporaryDirectory(prefix="exo_mj-learn-") as tmp:
@@ -88,7 +89,8 @@ def learn(scenario_path, out, iterations=lp.ITERATIONS, overrides=(), report=pri
             h = history[-1]
             report(f"run {j}/{iterations}: world spring {100 * h['rms']:.2f} % of the weight RMS "
                    f"(x {100 * h['x_rms']:.2f} %, z {100 * h['z_rms']:.2f} %), peak {100 * h['peak']:.1f} %")
-            first = run if j == 0 else first
+            if j == 0:
+                first = run
             if j < iterations:
                 command = lp.update(command, ref.t, np.interp(ref.t, run.time, fx), lp.LEARNING_SPRING[0][0])
         if figure_path:
