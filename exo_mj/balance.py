@@ -17,8 +17,10 @@ Here the walk is solved per half cycle (left heel strike at phase 0, the right l
   s0 behind the leading heel: the trailing ankle and knee by Newton's method on the closure (2 equations,
   2 unknowns) at each sample, so the pelvis pitch stays a smooth free function; the trailing knee's departure from
   the table (a few degrees) fades out over the first 15 % of the cycle of its swing;
-* the free functions, the pelvis pitch (a periodic spline, n_pitch knots per half cycle), the swing ankle offset,
-  the rocker shape c and the step s0, are chosen by least squares so that the multibody ZMP
+* the step s0 is where the single support's end puts the swing heel (so the landing heel is exactly where the
+  double support starts it, and the reference has no jump at the heel strike);
+* the free functions, the pelvis pitch (a periodic spline, n_pitch knots per half cycle), the swing ankle offset
+  and the rocker shape c, are chosen by least squares so that the multibody ZMP
   p = [sum m x (z'' + g) - sum m z x'' - sum I_yy theta''] / sum m (z'' + g)
   (every body's centre of mass and rotational inertia; Vukobratovic and Borovac 2004, docs/sources.md#balance-planning)
   stays ``zmp_margin`` inside the support (the stance sole; between trailing toe and leading heel in double
@@ -223,8 +225,8 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
     FF: foot flat = trailing toe-off (fraction of the cycle); d_ph: the phase step of the one-sided slopes at the
     events; knee_fade: fraction of the cycle over which the trailing knee's departure fades out in the swing;
     heel_off (rad, > 0): the stance heel-off in terminal stance (:func:`_heel_off_profile` from ``heel_off_start``;
-    the stance foot pivots on its toe), its pitch at the heel strike u's last entry (in place of the step, which
-    follows from the landing: ``half_cycle.s0(u)``); 0: the stance sole flat to the end of the single support."""
+    the stance foot pivots on its toe), its pitch at the heel strike u's last entry; 0: the stance sole flat to the
+    end of the single support. The step follows from the landing: ``half_cycle.s0(u)``."""
     kp = np.arange(n_pitch) * 0.5 / n_pitch
     swing_lo, swing_hi = 0.5 + FF, 1.0
     ks = swing_lo + (np.arange(n_swing) + 1) * (swing_hi - swing_lo) / (n_swing + 1)
@@ -295,14 +297,14 @@ def _half_cycle_model(kin, FF, n_pitch, n_swing, d_ph=1e-4, knee_fade=0.15, heel
         return q, res, beta0, kdev0
 
     def s0_of(u):
-        """The step s0 (m): u's last entry; with the heel-off, where the single support's end puts the swing heel
-        ahead of the stance toe (the swing ankle and knee are the table's there), so that the landing heel is
-        exactly where the double support starts it (no jump of the reference at the heel strike)."""
-        if not heel_off:
-            return u[-1]
+        """The step s0 (m): where the single support's end puts the swing heel ahead of the stance toe (the swing
+        ankle and knee are the table's there), so that the landing heel is exactly where the double support starts
+        it (no jump of the reference at the heel strike)."""
         ph = np.array([0.5 - 1e-9])
         q = kin.angles(ph, motion._periodic(kp, u[:n_pitch], 0.5)(ph))
-        q[:, aL] = kin.flat_ankle(q, "left") - _heel_off_profile(ph, u[-1], heel_off_start)
+        q[:, aL] = kin.flat_ankle(q, "left")
+        if heel_off:
+            q[:, aL] -= _heel_off_profile(ph, u[-1], heel_off_start)
         _, lt, rh, _ = kin.corners(q)
         return rh[0, 0] - lt[0, 0]
 
@@ -319,14 +321,13 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     residuals, the planned ZMP margins (m), the largest planned ankle rate (rad/s) and knee departure (deg).
 
     Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
-    knots (rad), the shape c of the heel rocker and the step s0 (m); ``u0`` a warm start (with max_nfev = 0: the plan
-    at u0, no solve). ankle_offset(leg phase) is (k, 2): the ankle's and the knee's departure from the gait table
+    knots (rad) and the shape c of the heel rocker (the step s0 follows from the landing: ``half_cycle.s0(u)``);
+    ``u0`` a warm start (with max_nfev = 0: the plan at u0, no solve). ankle_offset(leg phase) is (k, 2): the ankle's and the knee's departure from the gait table
     (rad). ``heel_off`` (rad, 0: off): the stance heel-off in terminal stance from ``heel_off_start`` (fraction of
     the cycle; :func:`_heel_off_profile`): the stance foot pivots on its toe, the ZMP is held at the toe there, the
     trailing foot lands the double support with that pitch, the swing foot's clearance and landing are measured
-    from the toe's floor level; u's last entry is then the heel-off's pitch at the heel strike (near ``heel_off``),
-    the step follows from the landing, the landing weighs 10x (the reference's pelvis at the heel strike is set by
-    it), and the departure is exported in two pieces (:func:`_piecewise_offset`). ``export``: "periodic" (one
+    from the toe's floor level; u gains a last entry, the heel-off's pitch at the heel strike (near ``heel_off``),
+    and the departure is exported in two pieces (:func:`_piecewise_offset`). ``export``: "periodic" (one
     periodic spline through the fine samples) or "piecewise" (:func:`_piecewise_offset`, always with the heel-off)."""
     kin = _Kin(model, arm_swing, elbow)
     FF = foot_flat  # foot flat of the leading foot = toe-off of the trailing one (fraction of the cycle)
@@ -339,8 +340,9 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     ankle_lo, ankle_hi = model.jnt_range[model.joint("left_ankle").id] + np.array([0.03, -0.03])
     half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing, heel_off=heel_off, heel_off_start=heel_off_start)
     ho = (half >= heel_off_start) if heel_off else np.zeros(n, bool)  # samples of the heel-off (the toe carries)
-    # with the heel-off the reference's pelvis at the heel strike is set by the landing: a miss is a jump of it
-    w_land = 3000.0 if heel_off else 300.0
+    # the reference's pelvis at the heel strike is set by the landing: a miss is a jump of it (at 300, session 13's
+    # weight without the heel-off, the heel landed 0.6 mm low and the jump spiked the pelvis rate by 0.2 m/s)
+    w_land = 3000.0
     mass = kin.pl.mass
     clear = clearance * np.sin(np.pi * np.clip((half - FF) / (0.5 - FF), 0, 1)) ** 0.5
 
@@ -361,7 +363,7 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         # s0 ahead of the stance toe (no early landing, no jump at the event)
         elh, elt, erh, _ = kin.corners(half_cycle(u, np.array([0.5 - 1e-9]))[0])
         efloor = elt if heel_off else elh  # the stance foot's floor level: its toe in heel-off
-        r.append([w_land * (erh[0, 1] - efloor[0, 1]), 300 * (erh[0, 0] - elt[0, 0] - half_cycle.s0(u))])
+        r.append([w_land * (erh[0, 1] - efloor[0, 1])])
         # the leading foot lands toe up (at least 5 deg), trailing heel above its toe in double support
         r.append([100 * min(-beta0 - np.radians(5.0), 0.0)])
         r.append(100 * np.minimum(rh[ds, 1] - rt[ds, 1], 0))
@@ -410,7 +412,7 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
         return np.concatenate([np.atleast_1d(np.asarray(x, float)) for x in r])
 
     if u0 is None:
-        u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0, heel_off or 0.31]])
+        u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0], [heel_off] if heel_off else []])
     sol = _least_squares(residual, np.asarray(u0, float), max_nfev)
     u = sol.x
     q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)

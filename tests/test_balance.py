@@ -357,15 +357,24 @@ def test_planned_walk_keeps_its_contacts(model, plan_corners):
         assert lo < a.min() and a.max() < hi
 
 
-@pytest.mark.xfail(reason="known: the heel-strike residuals trade against the ZMP terms in the least squares (the "
-                   "solve converges since session 7's ZMP correction): the exported plan takes the swing heel to "
-                   "the sole's level at 49.9 % and 1.2 mm below it at heel strike (before the correction 49.2 % and "
-                   "5.9 mm, at the evaluation limit); docs/balance.md", strict=True)
-def test_planned_swing_heel_lands_at_heel_strike(plan_corners):
-    """The swing heel stays above the stance sole until the heel strike at 50 %."""
+def test_planned_swing_heel_lands_at_heel_strike(model, plan_corners):
+    """The swing heel stays above the stance sole until the heel strike at 50 % and lands there, on the sole's level
+    and a step ahead of the stance heel (the step follows from the landing, balance._half_cycle_model's s0): the
+    exported plan at 50 %- is the double support's start at 0 %+ (mirrored), so the reference pelvis, which the
+    carrying heel holds (motion.walk), neither jumps nor spikes in rate across the switch of heels."""
     sol, kin, ph, q, (lh, lt, rh, rt) = plan_corners
     late = ph > 0.49
-    assert (rh[late, 1] - lh[late, 1]).min() > -5e-4
+    assert (rh[late, 1] - lh[late, 1]).min() > -2e-5
+    end = kin.corners(motion.walk_angles(model, np.array([0.5 - 1e-9]), sol.pitch, sol.ankle_offset, 0.3, 0.35))
+    assert abs(end[2][0, 1] - end[0][0, 1]) < 5e-5
+    assert abs(end[2][0, 0] - end[0][0, 0] - sol.info["step"]) < 1e-5
+    # the pelvis rate relative to the carrying heel across the heel strike: within 0.05 m/s of its mean there
+    # (the former plan missed the landing by 0.6 mm and its spline spread that over 3.75 ms: +0.2 m/s)
+    around = 0.5 + np.arange(-200, 201) * 2.5e-5
+    c = kin.corners(motion.walk_angles(model, around % 1.0, sol.pitch, sol.ankle_offset, 0.3, 0.35))
+    carry = np.where(around < 0.5, c[0][:, 0], c[2][:, 0] - sol.info["step"])
+    rate = -np.diff(carry) / np.diff(around) / 1.8
+    assert np.ptp(rate) < 0.05
 
 
 def test_pelvis_path_feedback_moves_the_pelvis_back(model):
