@@ -13,6 +13,10 @@ docs/sources.md#balance-planning):
 * hip strategy: the pelvis (trunk) pitch error against the plan, e_p = pitch - pitch_ref (rad), and its rate, turn
   the hips of the stance legs: delta_hip = -w_i (K_p e_p + D_p e_p'), rotating the trunk back toward its planned
   pitch about the stance hip.
+* swing hip: the same pitch error turns the hip of the leg in the air, delta_hip = (1 - w_i) K_w e_p, so that the
+  swing thigh's world pitch (pelvis pitch - hip) follows its plan by the share K_w: a trunk pitched back lifts the
+  swing heel (14 mrad: 4 mm at the heel strike of the default walk) and the heel lands late on a body that keeps
+  falling (swing-leg placement in world axes, as in SIMBICON, Yin et al. 2007, docs/sources.md#balance-planning).
 * pelvis-path strategy: the pelvis position error against the planned pelvis path, e = (x, z) - (x, z)_ref - (x0,
   0) (m; what an inertial unit with leg odometry measures, its origin set where the feet stand when the feedback
   starts: x0 = the stance feet's x - their planned x at the first call), its rate and its integral move the hip,
@@ -35,7 +39,7 @@ Each correction is limited to +-``max_angle`` and mapped to the cylinder length 
 of that cylinder (dL/dtheta, m/rad, at the reference posture); the kernel writes rows k and k + 1 of the sim's
 reference lengths as original + correction, so the reference rate (row k + 1 - row k) is the planned one.
 
-Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad, K_s 1, D_s s, I_s 1/s.
+Units: SI (m, rad, s); gains K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad, K_s 1, D_s s, I_s 1/s, K_w rad/rad.
 """
 
 from __future__ import annotations
@@ -205,13 +209,14 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     """The :class:`ReferenceFeedback` for reference ``ref`` (motion.Reference on the body grid).
 
     Args:
-        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad[, K_s, D_s s, I_s 1/s]) (module docstring;
-            the pelvis-path gains K_s, D_s, I_s are 0 when left out). max_angle: limit of each correction (rad).
+        gains: (K_x rad/m, D_x rad s/m, K_p rad/rad, D_p rad s/rad[, K_s, D_s s, I_s 1/s[, K_w rad/rad]]) (module
+            docstring; the pelvis-path gains K_s, D_s, I_s and the swing hip's K_w are 0 when left out).
+            max_angle: limit of each correction (rad).
         length_range: (10, 2) cylinder length range (m); the corrected lengths stay 1 mm inside.
     """
     # they depend on the model and the reference alone: computed once (~5 s) and cached
     arms, com_ref, foot_ref, share = reference_geometry(model, ref)
-    gains = tuple(gains) + (0.0,) * (7 - len(gains))
+    gains = tuple(gains) + (0.0,) * (8 - len(gains))
     if gains[4] or gains[5] or gains[6]:
         pose_inv = pose_inverses(model, ref)[0]
     else:  # the pelvis-path strategy off: no Jacobians needed (the kernel reads none)
@@ -236,7 +241,7 @@ def make_feedback(model, ref, gains, max_angle, length_range):
     idx = np.array([ankle[0], ankle[1], hip[0], hip[1], feet[0], feet[1], pitch_q, pitch_v, knee[0], knee[1],
                     *root_q, *root_v], np.int64)
     g = np.array([*gains[:4], max_angle, np.exp(-dt / RATE_FILTER_S), gains[4], gains[5],
-                  np.exp(-dt / POSE_FILTER_S), gains[6], INTEGRAL_MAX_M], float)
+                  np.exp(-dt / POSE_FILTER_S), gains[6], INTEGRAL_MAX_M, gains[7]], float)
     # previous (com - stance foot) x, its filtered rate, started flag, the odometry's origin x0, pose command (x, z),
     # the integral terms I_s int e dt (x, z)
     state = np.zeros(8)
@@ -297,7 +302,9 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
         dqk = wp * (P[1, 0] * dp0 + P[1, 1] * dp1)
         dqa = wp * (P[2, 0] * dp0 + P[2, 1] * dp1)
         da = min(max(w * u_ankle + dqa, -lim_a), lim_a)
-        dh = min(max(w * u_hip + dqh, -lim_a), lim_a)
+        # the swing hip keeps the thigh's world pitch the plan's (thigh pitch = pelvis pitch - hip): the foot then
+        # lands where planned relative to the pelvis, whatever the pelvis pitch error
+        dh = min(max(w * u_hip + dqh + (1.0 - w) * g[11] * e_p, -lim_a), lim_a)
         dk = min(max(dqk, -lim_a), lim_a)
         for c, dq in ((idx[side], da), (idx[2 + side], dh), (idx[8 + side], dk)):
             for row in (k, k + 1):

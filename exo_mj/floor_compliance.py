@@ -181,15 +181,15 @@ def sink_under(corners, sinks, x, tol=CONTACT_TOL_M):
     return np.where(on.all(axis=1), flat, np.where(on[:, 0], sinks[:, 0], np.where(on[:, 1], sinks[:, 1], 0.0)))
 
 
-def sink_dynamics(dt, mass, stiffness, damping, force, s0):
-    """Sink s (k,) (m) of a mass (kg) on the floor's spring-damper, M s'' + c s' + k s = F, from rest at s0 (m):
-    stiffness k (k,) (N/m), damping c (k,) (N s/m) and force F (k,) (N) on a grid of step dt (s); the average-
-    acceleration (trapezoidal) Newmark scheme, unconditionally stable and exact for the impulse of F over a step.
-    (A Python loop, once per reference: 15000 samples in ~0.05 s; the reference is cached.)"""
+def sink_dynamics(dt, mass, stiffness, damping, force, s0, v0=0.0):
+    """Sink s (k,) (m) of a mass (kg) on the floor's spring-damper, M s'' + c s' + k s = F, from s0 (m) at the
+    rate v0 (m/s): stiffness k (k,) (N/m), damping c (k,) (N s/m) and force F (k,) (N) on a grid of step dt (s);
+    the average-acceleration (trapezoidal) Newmark scheme, unconditionally stable and exact for the impulse of F
+    over a step. (A Python loop, once per reference: 15000 samples in ~0.05 s; the reference is cached.)"""
     n = force.size
     s = np.empty(n)
     s[0] = s0
-    v = 0.0
+    v = float(v0)
     a = (force[0] - stiffness[0] * s0) / mass
     stiffness, damping, force = (np.asarray(x, float).tolist() for x in (stiffness, damping, force))
     for i in range(1, n):
@@ -200,6 +200,20 @@ def sink_dynamics(dt, mass, stiffness, damping, force, s0):
         v += 0.5 * dt * (a + a_new)
         a = a_new
     return s
+
+
+def _anchor_height(dt, mass, stiffness, damping, force, z_rigid, s0):
+    """The pelvis height p = z - s (k,) (m) on the compliant floor, for the planned height z_rigid (k,) on the rigid
+    floor and the sink s of :func:`sink_dynamics` (the same arguments): solved for p itself, in the base-excitation
+    form M p'' + c p' + k p = k z + c z' - (F - M z''). The same equation, but the plan's heel strikes, where z has a
+    kink and F the impulse that turns the body's velocity, enter as the step of c z' (z' by central differences):
+    solved for s, the impulse (F from central differences, spread over three samples from one before the kink) and
+    the kink did not line up, and p's rate glitched by 0.1 m/s for one body step at each heel strike. F - M z''
+    (the bodies' motion relative to the pelvis) has no such impulse."""
+    z_rate = np.gradient(z_rigid, dt)
+    z_acc = np.gradient(z_rate, dt)
+    rhs = stiffness * z_rigid + damping * z_rate - (force - mass * z_acc)
+    return sink_dynamics(dt, mass, stiffness, damping, rhs, z_rigid[0] - s0, z_rate[0])
 
 
 def _smooth(v, dt, sigma):
@@ -232,9 +246,11 @@ def compensate(model, ref):
     # (the load split and the support as above), the damping the rows' B / R per K imp / R at DAMPING_DEPTH_M
     stiffness = _smooth(fz / np.maximum(static, 1e-4), dt, SINK_SMOOTH_S)
     ratio = np.interp(DAMPING_DEPTH_M, depths, damping) / (np.interp(DAMPING_DEPTH_M, depths, force) / DAMPING_DEPTH_M)
-    drop = sink_dynamics(dt, float(model.body_mass.sum()), stiffness, ratio * stiffness, fz_planned, static[0])
+    az = model.jnt_qposadr[model.joint("root_z").id]
+    drop = q[:, az] - _anchor_height(dt, float(model.body_mass.sum()), stiffness, ratio * stiffness, fz_planned,
+                                     q[:, az], static[0])
     q_new = q.copy()
-    q_new[:, model.jnt_qposadr[model.joint("root_z").id]] -= drop
+    q_new[:, az] -= drop
     info = {"pelvis_drop_median_m": float(np.median(drop)), "pelvis_drop_max_m": float(drop.max()),
             "sink_max_m": float(sinks.max())}
     return motion.Reference(t, q_new, ref.lengths.copy(), ref.description + ", pelvis path on the compliant floor"), \

@@ -228,6 +228,10 @@ class Balance(_Section):
                                        lo_open=False)
     pelvis_path_integral_gain: float = key(0.0, "1/s", 0.0, 100.0, "pelvis-path strategy: per unit of the position "
                                            "error's time integral", lo_open=False)
+    swing_hip_pitch_gain: float = key(0.5, "rad/rad", 0.0, 2.0, "swing hip: correction per radian of pelvis pitch "
+                                      "error (1: the swing thigh keeps its planned world pitch; 0.5: the walk's heel "
+                                      "lands within 1.4 ms of its planned strike, 3.6 ms late at 0 and 6.6 ms early "
+                                      "at 1, docs/balance.md#the-swing-hip)", lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
     learned_path: str = key("", doc="walk: a learned pelvis command (.npz of python -m exo_mj.path_learning, "
                             "relative to the repository root) added to the joint references; \"\" = none "
@@ -235,9 +239,10 @@ class Balance(_Section):
 
     @property
     def feedback_gains(self):
-        """(K_x, D_x, K_p, D_p, K_s, D_s, I_s) of the balance feedback (all 0: no feedback)."""
+        """(K_x, D_x, K_p, D_p, K_s, D_s, I_s, K_w) of the balance feedback (all 0: no feedback)."""
         return (self.ankle_com_gain, self.ankle_com_rate_gain, self.hip_pitch_gain, self.hip_pitch_rate_gain,
-                self.pelvis_path_gain, self.pelvis_path_rate_gain, self.pelvis_path_integral_gain)
+                self.pelvis_path_gain, self.pelvis_path_rate_gain, self.pelvis_path_integral_gain,
+                self.swing_hip_pitch_gain)
 
 
 @dataclass(frozen=True)

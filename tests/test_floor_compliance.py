@@ -175,6 +175,37 @@ def test_sink_dynamics_against_the_damped_oscillator():
     np.testing.assert_allclose(np.diff(s[2:]) / dt, 50.0 / mass, rtol=1e-12)
 
 
+def test_anchor_height_through_a_heel_strike_kink():
+    """The pelvis height on the compliant floor (floor_compliance._anchor_height) where the rigid plan's height has
+    a kink, its rate turning from -0.3 to +0.14 m/s between two samples (the default walk's heel strike) and F the
+    plan's vertical force M (z'' + g) with z'' by central differences (as planned_ground_wrench's): the exact sink
+    takes the impulse M dv at the kink, s = s0 + dv h(t) (h the damped oscillator's impulse response), so the
+    anchor's rate z' - s' is continuous. The discrete anchor's rate (forward differences, as the world spring reads
+    it) follows it to 1 % of dv at every step; the sink solved for directly (sink_dynamics on F) misses by over 20 %
+    for one step (the impulse, spread over three samples from one before the kink, against the kink)."""
+    mass, k, c, dt = 207.0, 8e5, 0.4 * 2 * np.sqrt(8e5 * 207.0), 5e-4
+    t = (np.arange(400) - 200) * dt
+    v1, v2 = -0.3, 0.14
+    z = np.where(t < 0, v1 * t, v2 * t)
+    force = mass * (np.gradient(np.gradient(z, dt), dt) + 9.81)
+    stiff, damp = np.full(t.size, k), np.full(t.size, c)
+    s0 = mass * 9.81 / k
+    p = fc._anchor_height(dt, mass, stiff, damp, force, z, s0)
+    wn = np.sqrt(k / mass)
+    zeta = c / (2 * np.sqrt(k * mass))
+    wd = wn * np.sqrt(1 - zeta**2)
+    dv = v2 - v1
+
+    def anchor(tt):  # the exact anchor height z - s
+        h = np.where(tt > 0, np.exp(-zeta * wn * tt) * np.sin(wd * np.maximum(tt, 0)) / wd, 0.0)
+        return np.where(tt < 0, v1 * tt, v2 * tt) - s0 - dv * h
+
+    exact_rate = np.diff(anchor(t)) / dt
+    assert np.abs(np.diff(p) / dt - exact_rate).max() < 0.01 * dv
+    sink = fc.sink_dynamics(dt, mass, stiff, damp, force, s0)
+    assert np.abs(np.diff(z - sink) / dt - exact_rate).max() > 0.2 * dv
+
+
 def test_corner_damping_is_mujocos_impedance(model):
     """The rows' damping per stiffness at a depth beyond solimp's width, c / k = (B / R) / (K imp / R), is MuJoCo's
     b / (k d(r)) with b = 2 / (d_max timeconst), k = 1 / (d_max^2 timeconst^2 dampratio^2) and d(r) = d_max there
