@@ -13,7 +13,8 @@ docs/sources.md#balance-planning):
 * hip strategy: the pelvis (trunk) pitch error against the plan, e_p = pitch - pitch_ref (rad), and its rate, turn
   the hips of the stance legs: delta_hip = -w_i (K_p e_p + D_p e_p'), rotating the trunk back toward its planned
   pitch about the stance hip.
-* swing hip: the same pitch error turns the hip of the leg in the air, delta_hip = (1 - w_i) K_w e_p, so that the
+* swing hip: the same pitch error turns the hip of the leg in the air, delta_hip = (1 - v_i) K_w e_p (v_i =
+  min(2 w_i, 1) as below: 1 in the air, 0 in a double support), so that the
   swing thigh's world pitch (pelvis pitch - hip) follows its plan by the share K_w: a trunk pitched back lifts the
   swing heel (14 mrad: 4 mm at the heel strike of the default walk) and the heel lands late on a body that keeps
   falling (swing-leg placement in world axes, as in SIMBICON, Yin et al. 2007, docs/sources.md#balance-planning).
@@ -302,9 +303,9 @@ def balance_kernel(k, settle, dt, qpos, qvel, subtree_com, xpos, ref_lengths, le
         dqk = wp * (P[1, 0] * dp0 + P[1, 1] * dp1)
         dqa = wp * (P[2, 0] * dp0 + P[2, 1] * dp1)
         da = min(max(w * u_ankle + dqa, -lim_a), lim_a)
-        # the swing hip keeps the thigh's world pitch the plan's (thigh pitch = pelvis pitch - hip): the foot then
-        # lands where planned relative to the pelvis, whatever the pelvis pitch error
-        dh = min(max(w * u_hip + dqh + (1.0 - w) * g[11] * e_p, -lim_a), lim_a)
+        # the swing hip turns the thigh's world pitch (pelvis pitch - hip) back toward the plan's by the share
+        # g[11] of the pitch error: weight 1 - wp, 1 in the air, 0 from a share of 1/2 up (a double support)
+        dh = min(max(w * u_hip + dqh + (1.0 - wp) * g[11] * e_p, -lim_a), lim_a)
         dk = min(max(dqk, -lim_a), lim_a)
         for c, dq in ((idx[side], da), (idx[2 + side], dh), (idx[8 + side], dk)):
             for row in (k, k + 1):
