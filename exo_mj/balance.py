@@ -322,8 +322,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
 
     Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
     knots (rad) and the shape c of the heel rocker (the step s0 follows from the landing: ``half_cycle.s0(u)``);
-    ``u0`` a warm start (with max_nfev = 0: the plan at u0, no solve). ankle_offset(leg phase) is (k, 2): the ankle's and the knee's departure from the gait table
-    (rad). ``heel_off`` (rad, 0: off): the stance heel-off in terminal stance from ``heel_off_start`` (fraction of
+    ``u0`` a warm start (with max_nfev = 0: the plan at u0, no solve). ankle_offset(leg phase) is (k, 2): the
+    ankle's and the knee's departure from the gait table (rad). ``heel_off`` (rad, 0: off): the stance heel-off in terminal stance from ``heel_off_start`` (fraction of
     the cycle; :func:`_heel_off_profile`): the stance foot pivots on its toe, the ZMP is held at the toe there, the
     trailing foot lands the double support with that pitch, the swing foot's clearance and landing are measured
     from the toe's floor level; u gains a last entry, the heel-off's pitch at the heel strike (near ``heel_off``),

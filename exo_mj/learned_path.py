@@ -44,7 +44,8 @@ LEARNING_SPRING = ((1e4, 1e4, 2e3), (1e3, 1e3, 2e2))
 GAIN = 0.6  # learning gain per run (of the departure; the best run within 4-6 runs, not tuned further)
 CUTOFF_HZ = 3.0  # Q filter's cut-off (Hz): 2 Hz stops x at 1.8 %, 5.5 Hz lets z grow to 1.5 % (docs/balance.md)
 FADE_IN_S = 0.2  # s, smoothstep from the start posture (the posture is solved for the plan's lengths)
-ITERATIONS = 4  # the spring's RMS is least after 4 (1.79 %); it creeps up after as the vertical part grows
+ITERATIONS = 4  # after 4 the RMS still falls (1.73, 1.68, 1.67 %) but the peak grows with the vertical part
+# (5.75, 6.6, 7.3 %; issue 14's target is 6 %): the leg map's second order, docs/balance.md#the-result
 #: the motion settings a command is learned for (its timing along the gait)
 MOTION_KEYS = ("stride_time", "start_phase", "start_ramp", "walk_plan", "heel_off", "walk_export", "floor_compliance")
 

@@ -97,3 +97,20 @@ def test_port_reliefs_bound_the_heel_strike_peaks(walk_run):
     assert vented >= 0.0
     if peak > pr.setting:  # a chamber rises past the setting only while its valve vents
         assert vented > 0.0
+
+
+def test_paper_report_shows_the_walks_joint_moments(walk_run, tmp_path):
+    """Issue 14: the paper report, built from the body-driven walk alone, holds the joint moment peaks beside
+    Winter's (the same numbers balance_report.compare gives from the bundle) and their figure."""
+    from exo_mj import balance_report, paper
+    from exo_mj.paper.runs import record_for
+
+    _, _, run = walk_run
+    comp = paper.build_report(tmp_path, {"walk": record_for("walk", run.path)})
+    expected = balance_report.compare(run)
+    assert [r["label"] for r in comp["walk_moments"]] == [e[0] for e in expected]
+    assert [r["peak_Nm_per_kg"] for r in comp["walk_moments"]] == [e[3] for e in expected]
+    md = (tmp_path / "report.md").read_text()
+    assert "## The walk's joint moments beside people's" in md
+    assert f"| {expected[0][0]} | 3-10 | 0.6-1.0 | {expected[0][3]:.2f} |" in md
+    assert (tmp_path / "figures" / "walk_moments.png").stat().st_size > 10_000

@@ -25,7 +25,7 @@ from exo_mj.paper.figures import write_figures
 from exo_mj.paper.metrics import (INTEGRATOR_LIMIT, LOAD_SKIP_S, TRACKING_LIMIT_M, findings, integrator_agreement,
                                   mode_tables, sweep_tables)
 from exo_mj.paper.proposal import pressure_control_table, proposal_blocks, proposal_findings
-from exo_mj.paper.runs import (complete_records, ensure_all_runs, load_completed_run, log, record_for,
+from exo_mj.paper.runs import (MODE_RUNS, complete_records, ensure_all_runs, load_completed_run, log, record_for,
                                source_fingerprint, valve_step, write_text_atomic)
 from exo_mj.runio import json_default
 
@@ -76,6 +76,17 @@ def _conventions():
             "rms_tracking_error_m": "worst cylinder", "force_sign": "+ extends (both runs)"}
 
 
+def walk_moments(run):
+    """The body-driven walk's joint moment peaks beside Winter's (exo_mj.balance_report.compare): a list of
+    {label, window (fractions of the cycle), winter (N m/kg range), peak_Nm_per_kg}; None without the run."""
+    from exo_mj import balance_report
+
+    if run is None:
+        return None
+    return [{"label": label, "window": list(window), "winter": list(rng), "peak_Nm_per_kg": peak}
+            for label, window, rng, peak in balance_report.compare(run)]
+
+
 def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, fingerprint=None):
     """Write the report from saved runs. ``recs``: run name -> record (keys of :data:`exo_mj.paper.runs.RUNS` and
     the proposal runs ``proposal/<run>_<variant>``; missing names count as not run); ``sweep_recs``: base run ->
@@ -109,6 +120,7 @@ def build_report(out_dir, recs, sweep_recs=None, valve=None, t_start=None, finge
             "runs": {n: {**r, "path_rel": runs_rel[n]} for n, r in recs.items()},
             "sweep_runs": {b: {str(p): {**r, "path_rel": rel(r["path"])} for p, r in d.items()}
                            for b, d in (sweep_recs or {}).items()},
+            "walk_moments": walk_moments(data.get(MODE_RUNS["walk"]["body"])),
             "source_fingerprint": fingerprint,
             "conventions": _conventions()}
     comp["wall_time_s"] = time.perf_counter() - t_start

@@ -439,6 +439,28 @@ def _table_b_blocks(comp, figs):
     return B
 
 
+def _moments_blocks(comp, figs):
+    """The body-driven walk's joint moment peaks per kg beside Winter's normative ranges (issue 14)."""
+    rows = comp.get("walk_moments")
+    B = [("h", 2, "The walk's joint moments beside people's")]
+    if not rows:
+        return B + [("p", "not available (the body-driven walk did not run)")]
+    B.append(("table", ["peak", "phase window (% of the cycle)", "Winter (N m/kg)", "this walk (N m/kg)", "inside"],
+              [[r["label"], f"{100 * r['window'][0]:.0f}-{100 * r['window'][1]:.0f}",
+                f"{r['winter'][0]:.1f}-{r['winter'][1]:.1f}", f"{r['peak_Nm_per_kg']:.2f}",
+                "yes" if r["winter"][0] <= r["peak_Nm_per_kg"] <= r["winter"][1] else "no"] for r in rows]))
+    B.append(("p", "The cylinders' torque at each joint per kilogram of the whole system (wearer, exoskeleton, "
+                   "hydraulics, payload), extensor and plantarflexor positive, both legs binned over the gait "
+                   "phase after the start ramp; the peak within the window widened by 5 % of the cycle each "
+                   "side. Winter (1991), natural cadence: docs/sources.md#normative-gait-moments; discussion: "
+                   "docs/balance.md#joint-moments-beside-peoples. Reproduce with `python -m exo_mj.balance_report "
+                   "RUN_DIR`."))
+    if "walk_moments" in figs:
+        B.append(("img", "figures/walk_moments.png", "Hip, knee and ankle moments of the walk beside Winter's "
+                                                     "peak ranges"))
+    return B
+
+
 def _differences_blocks(comp, figs):
     B = [("h", 2, "Where we differ from the paper by more than 20 %, and why"),
          ("ul", [e["text"] for e in comp["explanations"]] or ["no difference above 20 %"]),
@@ -549,6 +571,6 @@ def report_blocks(comp, figs, proposal=()):
     """The report as blocks, from the comparison dict (comparison.json) and the figures written (key -> path);
     ``proposal``: the blocks of "The paper's proposal, tried" (:func:`exo_mj.paper.proposal.proposal_blocks`),
     placed after the regulator sweep."""
-    return (_intro_blocks(comp) + _findings_blocks(comp) + _table_b_blocks(comp, figs)
+    return (_intro_blocks(comp) + _findings_blocks(comp) + _table_b_blocks(comp, figs) + _moments_blocks(comp, figs)
             + _differences_blocks(comp, figs) + list(proposal) + _table_a_blocks(comp, figs) + _integrator_blocks(comp)
             + _valve_blocks(comp, figs) + _runs_blocks(comp))

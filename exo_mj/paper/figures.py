@@ -154,6 +154,10 @@ def write_figures(fig_dir, data, recs, sweeps, valve):
             figs[f"power_{mode}"] = fig_power(fig_dir / f"power_{mode}.png", mode, pr, bo)
     if sweeps:
         figs["efficiency_sweep"] = fig_sweep(fig_dir / "efficiency_sweep.png", sweeps)
+    walk = data.get(MODE_RUNS["walk"]["body"])
+    if walk is not None:  # the joint moments beside Winter's (issue 14)
+        from exo_mj import balance_report
+        figs["walk_moments"] = balance_report.figure(walk, fig_dir / "walk_moments.png")
     for n in DISPLACEMENT_RUNS:
         src = Path(recs[n]["path"] or ".") / "plots" / "displacement.png"
         if data[n] is not None and src.is_file():
