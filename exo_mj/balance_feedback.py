@@ -189,8 +189,10 @@ def pelvis_command_lengths(model, ref, command):
     c_i is the command's change since that foot touched down (the swing leg is left as planned, so a foot lands where
     the moved pelvis carries it, and the legs of a double support then agree; with the whole command on each, the
     leading leg would push the pelvis on by the command at its landing), its z part chosen so that J J^+ (c_i, 0)
-    has the commanded z: the damping of J^+ alone would raise a pelvis moved 20 mm back over the stance leg by
-    2.2 mm. x keeps J J^+'s own gain (solving for it as well made the learning diverge, docs/balance.md)."""
+    has the commanded z (the damping of J^+ alone would raise a pelvis moved 20 mm back over the stance leg by
+    2.2 mm), then beyond first order by the legs' forward kinematics (:func:`_second_order_z`: at the walk's 20 mm
+    the first order left the pelvis up to 2.6 mm low). x keeps J J^+'s own gain (solving for it as well made the
+    learning diverge, docs/balance.md)."""
     arms, _, _, share = reference_geometry(model, ref)
     pose_inv, realised = pose_inverses(model, ref)
     cyl = {name: i for i, name in enumerate(C.CYLINDERS)}
@@ -200,10 +202,43 @@ def pelvis_command_lengths(model, ref, command):
         leg = _since_touchdown(np.asarray(command, float), share[:, s] > 0.0)
         r = realised[:, s]
         leg[:, 1] = (leg[:, 1] - r[:, 1, 0] * leg[:, 0]) / r[:, 1, 1]
+        leg[:, 1] = _second_order_z(model, ref.qpos, side, pose_inv[:, s], wp, leg)
         for j, jt in enumerate(("hip", "knee", "ankle")):
             c = cyl[f"{side}_{jt}_cyl"]
             out[:, c] = arms[:, c] * wp * (pose_inv[:, s, j, 0] * leg[:, 0] + pose_inv[:, s, j, 1] * leg[:, 1])
     return out
+
+
+def _second_order_z(model, qpos, side, pose_inv, wp, leg, iters=4, damping=0.3, dz=1e-4):
+    """The z part (nt,) (m) of the leg's command ``leg`` (nt, 2) corrected beyond first order: damped Newton
+    (Levenberg-Marquardt, ``damping`` on the slope) on the pelvis height over the foot by the planar forward
+    kinematics at the reference qpos (nt, nq), so that wp J^+ (x_c, z_c) leaves it where the first order aimed.
+    Over a nearly straight leg the height cannot be held (moving the pelvis forward over a straight leg lowers it):
+    the damping stops the step where the slope fails."""
+    from exo_mj import motion
+
+    active = np.flatnonzero((wp > 0.0) & (leg[:, 0] != 0.0))
+    z_c = leg[:, 1].copy()
+    if active.size == 0:
+        return z_c
+    pl = motion._Planar(model)
+    foot = model.body(f"{side}_foot").id
+    adr = [model.jnt_qposadr[model.joint(f"{side}_{jt}").id] for jt in ("hip", "knee", "ankle")]
+    q0, w, x = qpos[active], wp[active, None], leg[active, 0]
+
+    def height(z):  # pelvis height over the foot's origin (m) with the leg moved by w J^+ (x, z)
+        q = q0.copy()
+        q[:, adr] += w * (pose_inv[active, :, 0] * x[:, None] + pose_inv[active, :, 1] * z[:, None])
+        return -pl.frames(q)[1][:, foot, 1]
+
+    h0 = -pl.frames(q0)[1][:, foot, 1]
+    z = z_c[active]
+    for _ in range(iters):
+        r = height(z) - h0
+        slope = (height(z + dz) - h0 - r) / dz
+        z = z - r * slope / (slope**2 + damping**2)
+    z_c[active] = z
+    return z_c
 
 
 def make_feedback(model, ref, gains, max_angle, length_range):

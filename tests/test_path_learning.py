@@ -88,6 +88,50 @@ def _walk(overrides=()):
     return scn.load(scn.REPO_ROOT / "scenarios" / "walk.toml", list(overrides))
 
 
+def test_leg_map_holds_the_pelvis_height_beyond_first_order():
+    """The default walk's reference under a command of 20 mm amplitude (the learned command's size): in single
+    support the leg map's z part, to first order, leaves the pelvis over the stance foot up to 7.7 mm off its
+    height (by the planar forward kinematics of the joint changes); the damped Newton step on the forward kinematics
+    (balance_feedback._second_order_z) is never worse, and where the command moves the pelvis back over the stance
+    leg (the right leg's stances here) it holds the height to 0.5 mm at the median of the samples the first order
+    misses by over 1 mm. Moving it forward over a straight leg necessarily lowers it: there it cannot help."""
+    from exo_mj import solve_cache
+
+    sc = _walk()
+    model = body.load_run_model(scn.resolve_path(sc.body.model), sc.body)
+    dt = sc.sim.body_timestep
+    ref = solve_cache.reference(model, sc.mode, sc.motion, dt, sc.duration + dt, motion.GAITS[sc.mode])
+    command = np.stack([0.02 * np.sin(2 * np.pi * ref.t / sc.motion.stride_time), np.zeros(len(ref.t))], axis=1)
+    arms, _, _, share = bf.reference_geometry(model, ref)
+    cyl = {n: i for i, n in enumerate(C.CYLINDERS)}
+    planar = motion._Planar(model)
+
+    def height_change(delta, side):
+        q = ref.qpos.copy()
+        for jt in ("hip", "knee", "ankle"):
+            q[:, model.jnt_qposadr[model.joint(f"{side}_{jt}").id]] += delta[:, cyl[f"{side}_{jt}_cyl"]] / \
+                arms[:, cyl[f"{side}_{jt}_cyl"]]
+        foot = model.body(f"{side}_foot").id
+        return planar.frames(ref.qpos)[1][:, foot, 1] - planar.frames(q)[1][:, foot, 1]
+
+    second = bf.pelvis_command_lengths(model, ref, command)
+    original = bf._second_order_z
+    try:
+        bf._second_order_z = lambda model, qpos, side, pose_inv, wp, leg: leg[:, 1]
+        first = bf.pelvis_command_lengths(model, ref, command)
+    finally:
+        bf._second_order_z = original
+    for s, side in enumerate(C.SIDES):
+        single = share[:, s] == 1.0
+        e1 = np.abs(height_change(first, side)[single])
+        e2 = np.abs(height_change(second, side)[single])
+        assert np.all(e2 <= e1 + 1e-6), side
+        missed = e1 > 1e-3
+        assert missed.sum() > 1000, side  # the command is large enough to matter
+        if side == "right":
+            assert np.median(e2[missed]) < 5e-4
+
+
 def test_a_command_for_other_motion_settings_is_refused():
     sc = _walk()
     ref = motion.Reference(np.arange(3) * 5e-4, np.zeros((3, 1)), np.zeros((3, 10)), "")
