@@ -323,12 +323,13 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     Unknowns u: the pelvis pitch at ``n_pitch`` knots per half cycle (rad), the swing ankle offset at ``n_swing``
     knots (rad) and the shape c of the heel rocker (the step s0 follows from the landing: ``half_cycle.s0(u)``);
     ``u0`` a warm start (with max_nfev = 0: the plan at u0, no solve). ankle_offset(leg phase) is (k, 2): the
-    ankle's and the knee's departure from the gait table (rad). ``heel_off`` (rad, 0: off): the stance heel-off in terminal stance from ``heel_off_start`` (fraction of
-    the cycle; :func:`_heel_off_profile`): the stance foot pivots on its toe, the ZMP is held at the toe there, the
-    trailing foot lands the double support with that pitch, the swing foot's clearance and landing are measured
-    from the toe's floor level; u gains a last entry, the heel-off's pitch at the heel strike (near ``heel_off``),
-    and the departure is exported in two pieces (:func:`_piecewise_offset`). ``export``: "periodic" (one
-    periodic spline through the fine samples) or "piecewise" (:func:`_piecewise_offset`, always with the heel-off)."""
+    ankle's and the knee's departure from the gait table (rad). ``heel_off`` (rad, 0: off): the stance heel-off in
+    terminal stance from ``heel_off_start`` (fraction of the cycle; :func:`_heel_off_profile`): the stance foot
+    pivots on its toe, the ZMP is held at the toe there, the trailing foot lands the double support with that
+    pitch, the swing foot's clearance and landing are measured from the toe's floor level; u gains a last entry,
+    the heel-off's pitch at the heel strike (near ``heel_off``), and the departure is exported in two pieces
+    (:func:`_piecewise_offset`). ``export``: "periodic" (one periodic spline through the fine samples) or
+    "piecewise" (:func:`_piecewise_offset`, always with the heel-off)."""
     kin = _Kin(model, arm_swing, elbow)
     FF = foot_flat  # foot flat of the leading foot = toe-off of the trailing one (fraction of the cycle)
     half = np.arange(n) / (2 * n)  # [0, 0.5)
@@ -341,7 +342,7 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     half_cycle, table = _half_cycle_model(kin, FF, n_pitch, n_swing, heel_off=heel_off, heel_off_start=heel_off_start)
     ho = (half >= heel_off_start) if heel_off else np.zeros(n, bool)  # samples of the heel-off (the toe carries)
     # the reference's pelvis at the heel strike is set by the landing: a miss is a jump of it (at 300, session 13's
-    # weight without the heel-off, the heel landed 0.6 mm low and the jump spiked the pelvis rate by 0.2 m/s)
+    # weight without the heel-off, the heel landed 0.6 mm short and low: the pelvis rate spiked by 0.2 m/s)
     w_land = 3000.0
     mass = kin.pl.mass
     clear = clearance * np.sin(np.pi * np.clip((half - FF) / (0.5 - FF), 0, 1)) ** 0.5
@@ -421,7 +422,8 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     margin, step = _planned_zmp_margin(kin, model, q, n, ds, ho, dtp)
     rate = np.diff(np.append(ankle, ankle[0])) / dtp
     info = dict(cost=float(sol.cost), nfev=int(sol.nfev), message=sol.message, step=float(step),
-                ds_closure_mm=float(res_f.max() * 1e3), flat_mm=float(np.abs(lh[ss & ~ho, 1] - lt[ss & ~ho, 1]).max() * 1e3),
+                ds_closure_mm=float(res_f.max() * 1e3),
+                flat_mm=float(np.abs(lh[ss & ~ho, 1] - lt[ss & ~ho, 1]).max() * 1e3),
                 zmp_min_margin_m=float(margin.min()), zmp_margin_ds_m=float(margin[ds].min()),
                 zmp_margin_ss_m=float(margin[ss].min()), s0=float(half_cycle.s0(u)),
                 rocker_c=float(u[n_pitch + n_swing]),

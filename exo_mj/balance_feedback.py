@@ -214,7 +214,8 @@ def _second_order_z(model, qpos, side, pose_inv, wp, leg, iters=4, damping=0.3, 
     (Levenberg-Marquardt, ``damping`` on the slope) on the pelvis height over the foot by the planar forward
     kinematics at the reference qpos (nt, nq), so that wp J^+ (x_c, z_c) leaves it where the first order aimed.
     Over a nearly straight leg the height cannot be held (moving the pelvis forward over a straight leg lowers it):
-    the damping stops the step where the slope fails."""
+    the damping (m/m, of the height's slope per unit z_c, about 1 at a bent knee) shortens the step where the slope
+    fails; ``dz`` (m) the slope's finite difference."""
     from exo_mj import motion
 
     active = np.flatnonzero((wp > 0.0) & (leg[:, 0] != 0.0))

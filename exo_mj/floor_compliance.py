@@ -26,8 +26,10 @@ anchor follows the planned pelvis path, read that sink as 34 N of mean force.
    contacts mix the floor's 4 ms with the foot's default 20 ms timeconst), M s'' + c s' + k s = F_planned with the
    planned wrench unsmoothed: the plan's heel strikes, velocity jumps of its rigid floor, become the impacts a body
    on this floor goes through (about 40 ms) instead of jumps of the anchor's rate. At rest s = s_st. The pelvis is
-   lowered by s. Left out: MuJoCo's soft constraint also resists the sink's acceleration by 1 / R per row (a = aref -
-   R f; 27 kg per corner of the foot), and the legs' hydraulic compliance is in series; on the default walk's
+   lowered by s, solved for the lowered height itself (:func:`_anchor_height`: the same equation, in which the heel
+   strike is a step of the rigid plan's rate instead of an impulse that three samples of F must line up with).
+   Left out: MuJoCo's soft constraint also resists the sink's acceleration by 1 / R per row (a = aref - R f;
+   27 kg per corner of the foot), and the legs' hydraulic compliance is in series; on the default walk's
    heel strikes the body sinks about 2 mm deeper than this model and 2 mm less with the 1 / R mass added
    (docs/balance.md, "The sink's dynamics").
 
