@@ -18,8 +18,8 @@ robustness filter of the method), faded in over ``FADE_IN_S`` from the start pos
 relative to the feet on the floor through the pelvis-path strategy's leg inverse, each leg by the command's change
 since its foot touched down (exo_mj.balance_feedback.pelvis_command_lengths), and enters the cylinders' reference
 lengths (their rate as well, so the servos' rate feedforward carries it). Only x is learned: z through the legs
-diverged at gains of 0.5-0.6 and gained 0.06 points at 0.2, the pitch diverged (docs/balance.md), and the vertical
-path is the floor model's.
+diverged at gains of 0.5-0.6 and gained 0.06 points at 0.2 (session 14: diverged at 0.3 with Q at 2 Hz), the pitch
+diverged (docs/balance.md), and the vertical path is the floor model's.
 
 ``python -m exo_mj.path_learning scenarios/walk.toml --out models/learned/walk.npz`` learns it
 (exo_mj/path_learning.py, about 15 s a run); ``[balance] learned_path`` applies one in a run, spring on or off (this
@@ -44,8 +44,8 @@ LEARNING_SPRING = ((1e4, 1e4, 2e3), (1e3, 1e3, 2e2))
 GAIN = 0.6  # learning gain per run (of the departure; the best run within 4-6 runs, not tuned further)
 CUTOFF_HZ = 3.0  # Q filter's cut-off (Hz): 2 Hz stops x at 1.8 %, 5.5 Hz lets z grow to 1.5 % (docs/balance.md)
 FADE_IN_S = 0.2  # s, smoothstep from the start posture (the posture is solved for the plan's lengths)
-ITERATIONS = 4  # after 4 the RMS still falls (1.73, 1.68, 1.67 %) but the peak grows with the vertical part
-# (5.75, 6.6, 7.3 %; issue 14's target is 6 %): the leg map's second order, docs/balance.md#the-result
+ITERATIONS = 4  # after 4 the RMS still falls (1.74, 1.67, 1.62 %) but the peak grows with the vertical part
+# (5.24, 5.7, 6.2 %; issue 14's target is 6 %), docs/balance.md#the-result
 #: the motion settings a command is learned for (its timing along the gait)
 MOTION_KEYS = ("stride_time", "start_phase", "start_ramp", "walk_plan", "heel_off", "walk_export", "floor_compliance")
 

@@ -230,8 +230,8 @@ class Balance(_Section):
                                            "error's time integral", lo_open=False)
     swing_hip_pitch_gain: float = key(0.5, "rad/rad", 0.0, 2.0, "swing hip: correction per radian of pelvis pitch "
                                       "error (1: the swing thigh keeps its planned world pitch; 0.5: the walk's heel "
-                                      "lands within 1.4 ms of its planned strike, 3.6 ms late at 0 and 6.1 ms early "
-                                      "at 1, docs/balance.md#the-swing-hip)", lo_open=False)
+                                      "lands within 1 ms of its planned strike, 4.0 ms late at 0 and 5.7 ms early at "
+                                      "1, docs/balance.md#the-swing-hip)", lo_open=False)
     max_correction: float = key(0.1, "rad", 0.0, 0.5, "limit of each feedback correction of a joint reference")
     learned_path: str = key("", doc="walk: a learned pelvis command (.npz of python -m exo_mj.path_learning, "
                             "relative to the repository root) added to the joint references; \"\" = none "
