@@ -368,7 +368,7 @@ def test_planned_swing_heel_lands_at_heel_strike(model, plan_corners):
     end = kin.corners(motion.walk_angles(model, np.array([0.5 - 1e-9]), sol.pitch, sol.ankle_offset, 0.3, 0.35))
     assert abs(end[2][0, 1] - end[0][0, 1]) < 5e-5
     assert abs(end[2][0, 0] - end[0][0, 0] - sol.info["step"]) < 1e-5
-    # the pelvis rate relative to the carrying heel across the heel strike: within 0.05 m/s of its mean there
+    # the pelvis rate relative to the carrying heel across the heel strike: its spread under 0.05 m/s
     # (the former plan missed the landing by 0.6 mm and its spline spread that over 3.75 ms: +0.2 m/s)
     around = 0.5 + np.arange(-200, 201) * 2.5e-5
     c = kin.corners(motion.walk_angles(model, around % 1.0, sol.pitch, sol.ankle_offset, 0.3, 0.35))
