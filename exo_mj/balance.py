@@ -335,7 +335,6 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     half = np.arange(n) / (2 * n)  # [0, 0.5)
     ds = half < FF - 1e-12
     ss = ~ds
-    kp = np.arange(n_pitch) * 0.5 / n_pitch
     dtp = stride_time / (2 * n)
     aL, aR, P, kR = kin.adr["left", "ankle"], kin.adr["right", "ankle"], kin.pitch, kin.adr["right", "knee"]
     ankle_lo, ankle_hi = model.jnt_range[model.joint("left_ankle").id] + np.array([0.03, -0.03])
@@ -415,9 +414,18 @@ def plan_walk(model, stride_time=1.8, n=60, n_pitch=10, n_swing=6, pitch_nominal
     if u0 is None:
         u0 = np.concatenate([np.full(n_pitch, pitch_nominal), np.zeros(n_swing), [0.0], [heel_off] if heel_off else []])
     sol = _least_squares(residual, np.asarray(u0, float), max_nfev)
+    return _solved_plan(kin, model, sol, evaluate, half_cycle, table, (n, n_pitch, n_swing), (ds, ss, ho), dtp,
+                        heel_off, heel_off_start, export)
+
+
+def _solved_plan(kin, model, sol, evaluate, half_cycle, table, sizes, masks, dtp, heel_off, heel_off_start, export):
+    """The :class:`exo_mj.motion.WalkSolution` of the least-squares result ``sol`` (:func:`plan_walk`, whose
+    ``evaluate`` and ``half_cycle`` model it was): the exported pitch and departure splines and the plan's record.
+    sizes: (n, n_pitch, n_swing); masks: the half cycle's double-support, single-support and heel-off samples."""
+    (n, n_pitch, n_swing), (ds, ss, ho) = sizes, masks
     u = sol.x
     q, lh, lt, rh, rt, ankle, beta0, kdev0 = evaluate(u)
-    pf = motion._periodic(kp, u[:n_pitch], 0.5)
+    pf = motion._periodic(np.arange(n_pitch) * 0.5 / n_pitch, u[:n_pitch], 0.5)
     offset, dev, res_f = _exported_offset(kin, half_cycle, table, u, n, heel_off or export == "piecewise")
     margin, step = _planned_zmp_margin(kin, model, q, n, ds, ho, dtp)
     rate = np.diff(np.append(ankle, ankle[0])) / dtp
